@@ -354,13 +354,16 @@ def match(records: list[dict] | list, valid: dict[int, list[bool]], value: int, 
 # --- the whole evaluation ----------------------------------------------------------------------
 
 
-def _signature(results_path: Path | None, ests: list[bop.Estimate], et: str, cfg: Config) -> str:
+def _signature(results_path: Path | None, ests: list[bop.Estimate], et: str, cfg: Config,
+               dataset: Path, split: str, targets: dict[int, list[tuple[int, int, int]]]) -> str:
+    """Key of the error caches: everything a scene's errors depend on (the results, the
+    dataset and split, the targets, the error type and the symmetric-object rule)."""
     h = hashlib.sha256()
     if results_path is not None and results_path.is_file():
         h.update(results_path.read_bytes())
     else:
         h.update(repr([(e.scene_id, e.im_id, e.obj_id, e.score, e.R.tobytes(), e.t.tobytes()) for e in ests]).encode())
-    h.update(f"{et}|{cfg.symmetric}|v1".encode())
+    h.update(f"{et}|{cfg.symmetric}|{dataset.resolve()}|{split}|{sorted(targets.items())}|v2".encode())
     return h.hexdigest()[:16]
 
 
@@ -410,14 +413,15 @@ def evaluate(dataset: str | Path, results: str | Path | list[bop.Estimate], spli
             by_scene_e[e.scene_id].append(e)
     scenes = sorted(by_scene_t)
     cache = Path(cache_dir) if cache_dir else None
-    sig = {et: _signature(results_path, ests, et, cfg) for et in cfg.error_types}
+    sig = {et: _signature(results_path, ests, et, cfg, dataset, split, by_scene_t) for et in cfg.error_types}
     tasks, done_errs = [], {}
     for s in scenes:
         cached = _load_cache(cache, sig, s, cfg.error_types)
         if cached is not None:
             done_errs[s] = cached
             continue
-        tasks.append(SceneTask(str(dataset), split, s, str(models_dir), tuple(by_scene_t[s]),
+        # absolute paths: Dask workers may run in another working directory
+        tasks.append(SceneTask(str(dataset.resolve()), split, s, str(models_dir.resolve()), tuple(by_scene_t[s]),
                                tuple(by_scene_e.get(s, [])), cfg.error_types, symmetric_ids, delta, width))
     n_done = len(done_errs)
     if progress:

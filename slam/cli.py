@@ -29,9 +29,11 @@ def _root() -> None:
 @app.command("info")
 def info() -> None:
     """Print the versions of the libraries this package runs on."""
+    from importlib.metadata import version
+
     import gtsam
 
-    typer.echo(f"gtsam {getattr(gtsam, '__version__', '?')} (iSAM2: {hasattr(gtsam, 'ISAM2')})")
+    typer.echo(f"gtsam {version('gtsam')} (iSAM2: {hasattr(gtsam, 'ISAM2')})")
 
 
 def parse_camera_noise(spec: str) -> dict[str, object]:

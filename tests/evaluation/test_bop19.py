@@ -140,6 +140,23 @@ def test_cli_writes_scores_and_resumes(lmo_dev, tmp_path):
     assert again[f"bop19_average_recall_{poisoned}"] == 0.0
 
 
+def test_error_caches_are_not_reused_for_other_targets(lmo_dev, tmp_path):
+    """One cache folder, two target sets: errors cached for one image's targets must not
+    stand in for another set's (the key covers the targets, the dataset and the split)."""
+    gt = bop.read_scene_gt(lmo_dev / "test" / "000002" / "scene_gt.json")
+    ims = sorted(gt)[:2]
+    ests = [Estimate(2, im, g.obj_id, 1.0, g.R, g.t, 0.1) for im in ims for g in gt[im]]
+    one = [bop.Target(2, ims[0], g.obj_id, 1) for g in gt[ims[0]]]
+    both = one + [bop.Target(2, ims[1], g.obj_id, 1) for g in gt[ims[1]]]
+    bop.write_targets(tmp_path / "one.json", one)
+    bop.write_targets(tmp_path / "both.json", both)
+    cache = tmp_path / "errors"
+    a = bop19.evaluate(lmo_dev, ests, metrics=["mssd"], targets_file=tmp_path / "one.json", cache_dir=cache)
+    b = bop19.evaluate(lmo_dev, ests, metrics=["mssd"], targets_file=tmp_path / "both.json", cache_dir=cache)
+    # the exact GT poses are correct for every target of either set
+    assert a.scores["bop19_average_recall_mssd"] == 1.0 and b.scores["bop19_average_recall_mssd"] == 1.0
+
+
 def test_cli_bad_results(lmo_dev, tmp_path):
     res = tmp_path / "x_lmo-test.csv"
     res.write_text("scene,im,obj\n2,3,1\n")
