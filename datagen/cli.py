@@ -69,8 +69,10 @@ def _generate(out: Path, objects: str, obj_ids: list[int] | None, split: str, sc
     ids = tuple(obj_set.select(obj_ids))
     out.mkdir(parents=True, exist_ok=True)
     n_threads = max(1, (os.cpu_count() or 1) // workers) if workers > 1 else 0
+    # absolute paths: Dask workers may run in another working directory
     jobs = pipeline.plan(out, split, scenes, resume, lambda s: pipeline.SceneJob(
-        str(out), split, s, seed, cfg, str(obj_set.models_dir), ids, obj_set.name == "builtin", n_threads, scan))
+        str(out.resolve()), split, s, seed, cfg, str(Path(obj_set.models_dir).resolve()), ids,
+        obj_set.name == "builtin", n_threads, scan))
     pipeline.write_dataset_files(out, obj_set.models_dir, obj_set.models_eval_dir, cfg)
     n_images = len(jobs) * cfg.images_per_scene
     start = time.perf_counter()
@@ -170,6 +172,30 @@ def primitives(
         n = write_primitives(dataset, split, overwrite,
                              progress=lambda done, total: prog.update(task, completed=done, total=total))
     typer.echo(f"wrote primitives of {n} instances to {dataset / split}")
+
+
+@app.command("gtinfo")
+def gtinfo(
+    dataset: Annotated[Path, typer.Option("--dataset", help="BOP dataset folder.")],
+    split: Annotated[str, typer.Option("--split", help="Split folder, e.g. test or train.")],
+    delta: Annotated[float, typer.Option("--delta", min=0.0, help="Visibility tolerance in mm (bop_toolkit: 15).")] = 15.0,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Recompute scenes that are already complete.")] = False,
+) -> None:
+    """Masks, visible masks and scene_gt_info.json of an existing BOP split from its
+    scene_gt (bop_toolkit's calc_gt_masks + calc_gt_info; depth/ where present)."""
+    from rich.progress import Progress
+
+    from .gtinfo import write_gt_info
+
+    with Progress() as prog:
+        task = prog.add_task("images", total=None)
+        s = write_gt_info(dataset, split, delta, overwrite,
+                          progress=lambda done, total: prog.update(task, completed=done, total=total))
+    msg = f"wrote masks and gt_info of {s.instances} instances in {s.images} images ({s.scenes_written} scenes) " \
+          f"to {dataset / split}"
+    if s.scenes_skipped:
+        msg += f"; skipped {s.scenes_skipped} complete scenes (--overwrite recomputes them)"
+    typer.echo(msg)
 
 
 def main() -> None:
