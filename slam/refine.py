@@ -194,9 +194,7 @@ def refine_dataset(data: str | Path, split: str, results: str | Path, out: str |
     world_path, jitter_path = sidecar_paths(out)
     bop.split_dir(data, split)
     infos = bop.read_models_info(bop.models_dir(data) / "models_info.json")
-    ests = bop.read_results(results)
-    if not ests:
-        raise bop.FormatError(results, None, "no estimates")
+    ests = bop.read_results(results)  # may be empty (e.g. no axis valid): empty outputs, not an error
     for i, e in enumerate(ests):
         if e.obj_id not in infos:
             raise bop.FormatError(results, _row_field(results, i, "obj_id"),
@@ -258,8 +256,12 @@ def _w2c(T_wc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def jitter_summary(rows: list[dict]) -> dict:
-    """Median over landmarks of each spread: {before|after|online: {trans_mm, rot_deg}}."""
-    out = {}
+    """Median over the landmarks seen in at least two frames (a single view has no spread)
+    of each spread: {before|after|online: {trans_mm, rot_deg}, landmarks: n}; {} if none."""
+    out: dict = {}
+    rows = [r for r in rows if r["n_obs"] >= 2]
+    if rows:
+        out["landmarks"] = len(rows)
     for key in ("before", "after", "online"):
         vals = [r[key] for r in rows if key in r]
         if not vals:

@@ -73,6 +73,31 @@ def test_refine_end_to_end(simdata, tmp_path, monkeypatch, capsys):
     assert "online" in jit["summary"]
 
 
+def test_no_estimates_give_empty_outputs_not_an_error(simdata, tmp_path, monkeypatch, capsys):
+    """A single-view run may keep no estimate (no valid axis): refining it is not an error."""
+    empty = tmp_path / "none_sim-test.csv"
+    bop.write_results(empty, [])
+    out = tmp_path / "noneslam_sim-test.csv"
+    code, _, err = _slam(monkeypatch, capsys, "refine", "--data", simdata, "--results", empty, "--out", out)
+    assert code == 0, err
+    assert bop.read_results(out) == []
+    jit = json.loads(out.with_name(out.stem + ".jitter.json").read_text())
+    assert jit["landmarks"] == [] and jit["summary"] == {}
+
+
+def test_jitter_summary_counts_only_landmarks_seen_twice():
+    from slam.refine import jitter_summary
+
+    def row(n, t):
+        return {"n_obs": n, "before": {"trans_mm": t, "rot_deg": 1.0}, "after": {"trans_mm": t / 2, "rot_deg": None}}
+
+    # a single view has no spread (0 by construction): it must not pull the median down
+    s = jitter_summary([row(1, 0.0), row(3, 4.0), row(5, 6.0)])
+    assert s["landmarks"] == 2
+    assert s["before"] == {"trans_mm": 5.0, "rot_deg": 1.0} and s["after"] == {"trans_mm": 2.5, "rot_deg": None}
+    assert jitter_summary([row(1, 0.0)]) == {}
+
+
 def test_refine_batch_robust_fixed_noise_from_scene_camera(simdata, tmp_path, monkeypatch, capsys):
     """Without scene_robot.json the cameras come from cam_R_w2c / cam_t_w2c."""
     data = tmp_path / "data"
