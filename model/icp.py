@@ -65,6 +65,25 @@ class ModelSurface:
         return cls(*sample_surface(mesh, n, seed))
 
 
+def front_facing(surface: ModelSurface, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(n,) bool: the samples whose normal faces the camera at the pose (R, t) (model to camera)."""
+    eye = -np.asarray(R, np.float64).T @ np.asarray(t, np.float64).reshape(3)  # camera centre, model frame
+    return np.einsum("ij,ij->i", surface.normals, eye - surface.points) > 0
+
+
+def align_centroids(observed: np.ndarray, surface: ModelSurface, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """A translation (3,) mm that moves the centroid of the model surface facing the camera at
+    (R, t) onto the centroid of the observed points (N, 3) mm: a start for :func:`icp` when the
+    initial translation is farther off than its match gate (a poor single-view estimate).
+    The centroid of a partly occluded view is biased by up to the object's radius; ICP removes
+    that within its gate."""
+    R = np.asarray(R, np.float64)
+    t = np.asarray(t, np.float64).reshape(3)
+    front = front_facing(surface, R, t)
+    pts = surface.points[front] if front.any() else surface.points
+    return t + np.asarray(observed, np.float64).mean(0) - (pts @ R.T + t).mean(0)
+
+
 def icp(observed: np.ndarray, surface: ModelSurface, R: np.ndarray, t: np.ndarray,
         max_distance: float, iterations: int = 30, tol: float = 1e-4) -> IcpResult:
     """Point-to-plane ICP from the initial pose (R, t).
@@ -83,9 +102,7 @@ def icp(observed: np.ndarray, surface: ModelSurface, R: np.ndarray, t: np.ndarra
     rmse, frac, converged, it = float("inf"), 0.0, False, 0
     for it in range(1, iterations + 1):
         pm = (obs - t) @ R  # observed points in the model frame
-        # only the model surface that faces the camera at the current pose can be seen
-        eye = -R.T @ t  # camera centre in the model frame
-        front = np.einsum("ij,ij->i", surface.normals, eye - surface.points) > 0
+        front = front_facing(surface, R, t)  # only the surface facing the camera can be seen
         if front.sum() < 6:
             break
         pts, nrm = surface.points[front], surface.normals[front]

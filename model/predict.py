@@ -49,7 +49,7 @@ from evaluation.bop import (
 from evaluation.geometry.primitive import select_keypoints, solve_pnp
 
 from .crop import crop_box, crop_image, to_image
-from .icp import ModelSurface, backproject, icp
+from .icp import ModelSurface, align_centroids, backproject, icp
 from .nets import PrimA6D, SegNet, normalize
 from .train import load_checkpoint, object_dir, resolve_device
 
@@ -186,7 +186,9 @@ def infer(nets: dict[int, PoseNet], rgb: np.ndarray, dets: list[Detection], devi
 def estimate(pred: Prediction, pn: PoseNet, K: np.ndarray, sigma_o: float, depth: np.ndarray | None = None,
              sigma_icp: float | None = None) -> tuple[np.ndarray, np.ndarray, float, bool] | None:
     """Algorithm 1, PnP and (when ``sigma_icp`` is set, depth (H, W) mm and a mask exist and
-    ||sigma_valid|| < sigma_icp) ICP. Returns (R, t mm, ||sigma_valid||, refined) or None."""
+    ||sigma_valid|| < sigma_icp) ICP, from the PnP pose, else (no match within its gate of a
+    quarter diameter) from the PnP rotation with the depth centroid's translation.
+    Returns (R, t mm, ||sigma_valid||, refined) or None."""
     sel = select_keypoints(pred.keypoints, pred.sigma, sigma_o, pn.diameter)
     if sel is None:
         return None
@@ -200,7 +202,11 @@ def estimate(pred: Prediction, pn: PoseNet, K: np.ndarray, sigma_o: float, depth
     if sigma_icp is not None and depth is not None and pred.det.mask is not None and norm < sigma_icp:
         obs = backproject(depth, K, pred.det.mask)
         if len(obs) >= 30 and pn.surface is not None:
-            res = icp(obs, pn.surface, R, t, max_distance=0.25 * pn.diameter)
+            gate = 0.25 * pn.diameter
+            res = icp(obs, pn.surface, R, t, max_distance=gate)
+            if not (np.isfinite(res.rmse) and res.inlier_fraction > 0.3):
+                # the PnP translation is beyond the gate: start from the depth centroid instead
+                res = icp(obs, pn.surface, R, align_centroids(obs, pn.surface, R, t), max_distance=gate)
             if np.isfinite(res.rmse) and res.inlier_fraction > 0.3:
                 R, t, refined = res.R, res.t, True
     return R, t, norm, refined

@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from evaluation.bop import load_model
 from evaluation.raster import CpuRenderer
-from model.icp import ModelSurface, backproject, icp
+from model.icp import ModelSurface, align_centroids, backproject, icp
 
 K = np.array([[572.4, 0.0, 325.3], [0.0, 573.6, 242.0], [0.0, 0.0, 1.0]])
 
@@ -52,3 +52,21 @@ def test_icp_without_enough_points_keeps_the_pose(bracket):
     mesh, R, t, _ = bracket
     res = icp(np.zeros((3, 3)), ModelSurface.from_mesh(mesh, 500), R, t, max_distance=30.0)
     assert not res.converged and np.array_equal(res.R, R) and np.array_equal(res.t, t)
+
+
+def test_a_start_beyond_the_gate_is_recovered_from_the_depth_centroid(bracket):
+    """80 mm off (the gate is 0.25 d = 27 mm): ICP from there finds no match; from the aligned
+    centroids the translation is within the gate and ICP converges to the true pose."""
+    mesh, R, t, depth = bracket
+    surface = ModelSurface.from_mesh(mesh, 4000)
+    obs = backproject(depth, K)
+    gate = 0.25 * 109.9
+    R0 = Rotation.from_rotvec(np.deg2rad(5.0) * np.array([0.0, 0.6, 0.8])) .as_matrix() @ R
+    t0 = t + np.array([60.0, -30.0, 45.0])
+    far = icp(obs, surface, R0, t0, max_distance=gate)
+    assert far.inlier_fraction < 0.3
+    start = align_centroids(obs, surface, R0, t0)
+    assert np.linalg.norm(start - t) < gate  # the centroid start lies within the gate
+    res = icp(obs, surface, R0, start, max_distance=gate)
+    angle = np.rad2deg(np.linalg.norm(Rotation.from_matrix(res.R @ R.T).as_rotvec()))
+    assert res.converged and np.linalg.norm(res.t - t) < 0.3 and angle < 0.2
