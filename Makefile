@@ -26,15 +26,11 @@ $(STAMP): pyproject.toml | system-deps
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $(STAMP)
 
-# The main job on the built-in objects (grows with the toolkit): synthetic BOP data with
-# primitives, then the BOP19 scores of the ground truth as a check of the whole chain.
+# The main job on the built-in objects: training data and robot scans, the pose networks,
+# single-view prediction (RGB, RGB + ICP), slam refinement, evaluation and the table
+# (prima6d/demo.py); everything under out/demo, and a second run reuses what is complete.
 demo: setup
-	$(VENV)/bin/datagen objects list
-	$(VENV)/bin/datagen render --objects builtin --out out/demo --split test --scenes 2 \
-	  --config configs/datagen/demo.yaml --resume
-	$(VENV)/bin/python -m evaluation.gt_results --dataset out/demo --split test --out out/demo/gt_demo-test.csv
-	$(VENV)/bin/evaluate --metric bop --dataset out/demo --split test --results out/demo/gt_demo-test.csv \
-	  --out out/demo/eval
+	$(VENV)/bin/prima6d demo --config configs/demo/default.yaml --out out/demo
 
 test: setup
 	PYOPENGL_PLATFORM=egl $(VENV)/bin/python -m pytest -q

@@ -1,4 +1,5 @@
-"""Package boundaries: evaluation stands alone, no import cycles, one CLI per package."""
+"""Package boundaries: evaluation stands alone, no import cycles, one CLI per package
+(prima6d: the main job over the others)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import tomllib
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-PACKAGES = ("datagen", "model", "slam", "evaluation")
+PACKAGES = ("datagen", "model", "slam", "evaluation", "prima6d")
 
 
 def _imports(pkg: str) -> set[str]:
@@ -44,6 +45,6 @@ def test_no_import_cycles_between_packages():
 
 def test_console_scripts_and_top_level_layout():
     meta = tomllib.loads((REPO / "pyproject.toml").read_text())
-    assert set(meta["project"]["scripts"]) == {"datagen", "model", "slam", "evaluate"}
-    for d in ("datagen", "model", "evaluation", "slam", "tests", "configs", "benchmarks", ".ci"):
+    assert set(meta["project"]["scripts"]) == {"datagen", "model", "slam", "evaluate", "prima6d"}
+    for d in ("datagen", "model", "evaluation", "slam", "prima6d", "tests", "configs", "benchmarks", ".ci"):
         assert (REPO / d).is_dir(), d

@@ -1,0 +1,1 @@
+"""PrimA6D++ toolkit: the whole chain (datagen -> model -> slam -> evaluation) as one job."""

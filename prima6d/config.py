@@ -1,0 +1,73 @@
+"""Validated configuration of ``prima6d demo`` (pydantic), read from ``configs/demo/*.yaml``.
+
+Every stage runs one of the toolkit's CLIs; the paths here are those CLIs' own configs
+(relative paths are taken from the working directory, as by the CLIs).
+An invalid file fails with one line naming the file and the field.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field
+
+from evaluation.yamlconfig import ConfigError, StrictConfig, load_yaml
+
+__all__ = ["ConfigError", "DemoConfig", "load_config"]
+
+
+class TrainData(StrictConfig):
+    """Training images (``datagen render``, split train_pbr)."""
+
+    datagen: Path = Path("configs/datagen/demo-train.yaml")
+    scenes: int = Field(40, ge=1)
+    images_per_scene: int | None = Field(None, ge=1)  # None = the datagen config's
+    seed: int = 0
+
+
+class Scans(StrictConfig):
+    """Robot-arm scan sequences (``datagen scan``, split test)."""
+
+    datagen: Path = Path("configs/datagen/demo-train.yaml")
+    scenes: int = Field(2, ge=1)
+    frames: int = Field(12, ge=2)
+    seed: int = 1000  # apart from the training scenes' seeds
+
+
+class Model(StrictConfig):
+    """``model train`` and ``model predict``."""
+
+    config: Path = Path("configs/model/tiny.yaml")
+    epochs: int | None = Field(None, ge=1)  # None = the model config's
+    # gt: boxes of the GT visible masks (the segnet is not trained); segnet: train it and detect with it
+    detections: Literal["gt", "segnet"] = "gt"
+    sigma_o: float = Field(0.4, ge=0)  # Algorithm 1: an axis is valid when sigma < sigma_o
+    sigma_icp: float = Field(0.4, ge=0)  # ICP only when ||sigma_valid|| < sigma_icp
+
+
+class Evaluate(StrictConfig):
+    """``evaluate`` of every result file."""
+
+    metrics: str = "bop,add,auc"
+    workers: int = Field(1, ge=0)
+
+
+class DemoConfig(StrictConfig):
+    """The whole demo: objects, data, model, slam, evaluation."""
+
+    objects: list[int] = Field([10, 5], min_length=1)  # built-in object ids
+    train: TrainData = TrainData()
+    scans: Scans = Scans()
+    model: Model = Model()
+    slam: Path = Path("configs/slam/default.yaml")
+    evaluate: Evaluate = Evaluate()
+    width: int | None = Field(None, ge=16)  # image size of train and scan renders (None = datagen's)
+    height: int | None = Field(None, ge=16)
+    spp: int | None = Field(None, ge=1)
+
+
+def load_config(path: str | Path | None, **overrides: object) -> DemoConfig:
+    """Read and validate a demo YAML config (None = defaults), then apply dotted overrides
+    such as ``{"model.epochs": 2}``. Errors: ConfigError."""
+    return load_yaml(DemoConfig, path, **overrides)

@@ -1,0 +1,316 @@
+"""The main job: the whole toolkit on the built-in objects, from rendering to the score table.
+
+Stages (each one CLI call, run as a user runs it; its command is printed before it starts
+and its own progress bar shows while it runs):
+
+1. ``datagen render``   training images with primitives   -> ``OUT/builtin/train_pbr``
+2. ``datagen scan``     robot-arm scan sequences          -> ``OUT/builtin/test``
+3. ``model train``      one pose network per object       -> ``OUT/run``
+4. ``model predict``    single view, RGB only             -> ``OUT/results/prima6drgb_builtin-test.csv``
+5. ``model predict``    single view, RGB + ICP on depth   -> ``OUT/results/prima6drgbd_builtin-test.csv``
+6. ``slam refine``      graph optimization of 4           -> ``OUT/results/slamrgb_builtin-test.csv``
+7. ``slam refine``      graph optimization of 5           -> ``OUT/results/slamrgbd_builtin-test.csv``
+8. ``evaluate``         BOP19 + ADD(-S) + AUC of 4-7      -> ``OUT/eval/NAME/scores.json``
+9. ``evaluate calibration`` of 4                          -> ``OUT/eval/calibration``
+
+then the table (``OUT/report.md``, ``OUT/report.json``, printed) and a picture of a scan
+frame with its labels (``OUT/plots/scan_labels.png``). ``OUT/stages.json`` records
+each finished stage with its command and wall time; a second run skips those, and the
+stages that write many files (render, scan, train) resume their own unfinished work. The
+config used is kept in ``OUT/demo.json``; another config in the same folder is refused.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from .config import DemoConfig
+
+__all__ = ["DATASET", "ROWS", "Stage", "StageError", "plan", "report", "run"]
+
+DATASET = "builtin"  # the dataset folder's name, and so the DATASET of the result file names
+#: (result method, measurements, optimization) of the table's rows
+ROWS = (("prima6drgb", "RGB", "single view"), ("slamrgb", "RGB", "graph"),
+        ("prima6drgbd", "RGB-D (ICP)", "single view"), ("slamrgbd", "RGB-D (ICP)", "graph"))
+#: scores.json keys of the table's columns and their headers
+COLUMNS = (("bop19_average_recall_vsd", "AR_vsd"), ("bop19_average_recall_mssd", "AR_mssd"),
+           ("bop19_average_recall_mspd", "AR_mspd"), ("bop19_average_recall", "AR"),
+           ("add_s_accuracy_0.1d", "ADD(-S)"), ("auc_add_s", "AUC ADD(-S)"))
+
+
+class StageError(RuntimeError):
+    """A stage's command failed (the message names the stage and its exit status)."""
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One step of the demo: a CLI command and the files that show it is complete."""
+
+    name: str
+    title: str
+    argv: tuple[str, ...]
+    outputs: tuple[Path, ...]
+
+
+def _bin(tool: str) -> str:
+    """The console script beside this interpreter (the venv's), else the one on PATH."""
+    local = Path(sys.executable).parent / tool
+    return str(local) if local.exists() else (shutil.which(tool) or tool)
+
+
+def result_path(out: Path, method: str) -> Path:
+    """``OUT/results/METHOD_builtin-test.csv``, the BOP19 result name."""
+    return out / "results" / f"{method}_{DATASET}-test.csv"
+
+
+def plan(cfg: DemoConfig, out: Path) -> list[Stage]:
+    """The stages of the demo, in order, for the config ``cfg`` and output folder ``out``."""
+    data, run = out / DATASET, out / "run"
+    ids = [a for o in cfg.objects for a in ("--obj-ids", str(o))]
+    size = [*(["--width", str(cfg.width)] if cfg.width else []),
+            *(["--height", str(cfg.height)] if cfg.height else []),
+            *(["--spp", str(cfg.spp)] if cfg.spp else [])]
+    tr, sc, m = cfg.train, cfg.scans, cfg.model
+    ipc = ["--images-per-scene", str(tr.images_per_scene)] if tr.images_per_scene else []
+    stages = [
+        Stage("render", "training images (datagen render)",
+              (_bin("datagen"), "render", "--objects", "builtin", *ids, "--out", str(data), "--split",
+               "train_pbr", "--scenes", str(tr.scenes), *ipc, "--config", str(tr.datagen), *size,
+               "--seed", str(tr.seed), "--resume"),
+              (data / "train_pbr",)),
+        Stage("scan", "robot scan sequences (datagen scan)",
+              (_bin("datagen"), "scan", "--objects", "builtin", *ids, "--out", str(data), "--split", "test",
+               "--scenes", str(sc.scenes), "--frames", str(sc.frames), "--config", str(sc.datagen), *size,
+               "--seed", str(sc.seed), "--resume"),
+              (data / "test", data / "test_targets_bop19.json")),
+        Stage("train", "pose networks (model train)",
+              (_bin("model"), "train", "--data", str(data), "--split", "train_pbr", "--out", str(run),
+               "--objects", ",".join(map(str, cfg.objects)), "--config", str(m.config),
+               *(["--epochs", str(m.epochs)] if m.epochs else []),
+               "--segnet" if m.detections == "segnet" else "--no-segnet", "--resume"),
+              (run / "run.json",)),
+    ]
+    for method, icp in (("prima6drgb", False), ("prima6drgbd", True)):
+        stages.append(Stage(
+            f"predict-{method}", f"single view, {'RGB + ICP on depth' if icp else 'RGB'} (model predict)",
+            (_bin("model"), "predict", "--data", str(data), "--split", "test", "--weights", str(run),
+             "--out", str(result_path(out, method)), "--detections", m.detections,
+             "--sigma-o", str(m.sigma_o), *(["--icp", "--sigma-icp", str(m.sigma_icp)] if icp else [])),
+            (result_path(out, method),)))
+    for method, src in (("slamrgb", "prima6drgb"), ("slamrgbd", "prima6drgbd")):
+        stages.append(Stage(
+            f"refine-{method}", f"graph optimization of {src} (slam refine)",
+            (_bin("slam"), "refine", "--data", str(data), "--split", "test", "--results",
+             str(result_path(out, src)), "--out", str(result_path(out, method)), "--config", str(cfg.slam)),
+            (result_path(out, method),)))
+    for method, _, _ in ROWS:
+        stages.append(Stage(
+            f"evaluate-{method}", f"scores of {method} (evaluate)",
+            (_bin("evaluate"), "--metric", cfg.evaluate.metrics, "--dataset", str(data), "--split", "test",
+             "--results", str(result_path(out, method)), "--out", str(out / "eval" / method),
+             "--workers", str(cfg.evaluate.workers)),
+            (out / "eval" / method / "scores.json",)))
+    stages.append(Stage(
+        "calibration", "uncertainty vs error of prima6drgb (evaluate calibration)",
+        (_bin("evaluate"), "calibration", "--dataset", str(data), "--split", "test", "--results",
+         str(result_path(out, "prima6drgb")), "--out", str(out / "eval" / "calibration")),
+        (out / "eval" / "calibration" / "calibration.json",)))
+    return stages
+
+
+def _write_json(path: Path, obj: object) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1) + "\n")
+    os.replace(tmp, path)
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        obj = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise StageError(f"{path}: malformed JSON ({e.msg} at line {e.lineno}); delete it to redo") from None
+    if not isinstance(obj, dict):
+        raise StageError(f"{path}: expected a JSON object")
+    return obj
+
+
+def _check_config(out: Path, cfg: DemoConfig) -> None:
+    """Keep one config per output folder: a rerun with another one would mix their outputs."""
+    path = out / "demo.json"
+    mine = json.loads(cfg.model_dump_json())
+    if path.is_file():
+        old = _read_json(path)
+        if old != mine:
+            diff = sorted(k for k in set(old) | set(mine) if old.get(k) != mine.get(k))
+            raise StageError(f"{path}: {out} was made with another config (differs in {', '.join(diff)}); "
+                             "use another --out or delete the folder")
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    _write_json(path, mine)
+
+
+def run(cfg: DemoConfig, out: str | Path, log: Callable[[str], None] = print,
+        only: Sequence[str] | None = None) -> dict:
+    """Run (or resume) every stage, then write and return the report (see :func:`report`).
+
+    ``only``: stage names to run (their inputs must exist); None = all. While some stage is
+    not done, no report is made and ``{}`` is returned.
+    Raises StageError when a stage fails (the stages before it stay recorded as done).
+    """
+    out = Path(out)
+    stages = plan(cfg, out)
+    unknown = sorted(set(only or ()) - {st.name for st in stages})
+    if unknown:
+        raise StageError(f"--only: unknown stage {', '.join(unknown)} (stages: {', '.join(st.name for st in stages)})")
+    _check_config(out, cfg)
+    record_path = out / "stages.json"
+    done: dict = _read_json(record_path) if record_path.is_file() else {}
+    t_all = time.perf_counter()
+    for i, st in enumerate(stages, 1):
+        if only is not None and st.name not in only:
+            continue
+        head = f"[{i}/{len(stages)}] {st.title}"
+        if st.name in done and all(p.exists() for p in st.outputs):
+            log(f"{head}: done in an earlier run ({done[st.name]['seconds']:.0f} s), reused")
+            continue
+        log(f"{head}\n  $ {' '.join(st.argv)}")
+        t0 = time.perf_counter()
+        rc = subprocess.run(list(st.argv), check=False).returncode
+        if rc != 0:
+            raise StageError(f"stage {st.name} failed (exit {rc}): {' '.join(st.argv)}")
+        missing = [str(p) for p in st.outputs if not p.exists()]
+        if missing:
+            raise StageError(f"stage {st.name} wrote no {', '.join(missing)}")
+        done[st.name] = {"command": list(st.argv), "seconds": round(time.perf_counter() - t0, 2)}
+        _write_json(record_path, done)
+    left = [st.name for st in stages if st.name not in done]
+    if left:  # only some stages were asked for
+        log(f"demo: not done yet: {', '.join(left)}; run without --only for the table")
+        return {}
+    fig = out / "plots" / "scan_labels.png"
+    if not fig.is_file():
+        sample_figure(out / DATASET, fig)
+    rep = report(cfg, out, done)
+    log(rep["table"])
+    log(f"demo: {time.perf_counter() - t_all:.0f} s this run, {rep['seconds']:.0f} s of stages in all; "
+        f"outputs in {out}")
+    return rep
+
+
+def _jitter(path: Path) -> dict:
+    """The median spread of the landmarks' world poses over the frames (``slam refine``'s
+    jitter summary: before = single views, after = refined, online = iSAM2 per frame)."""
+    return json.loads(path.read_text())["summary"] if path.is_file() else {}
+
+
+def _fmt_spread(d: dict | None) -> str:
+    if not d:
+        return "-"
+    r = d.get("rot_deg")
+    return f"{d['trans_mm']:.1f} mm / " + ("-" if r is None else f"{r:.2f}°")
+
+
+def report(cfg: DemoConfig, out: str | Path, done: dict | None = None) -> dict:
+    """Collect the scores of the four result files into one table.
+
+    Rows: RGB vs RGB-D (ICP) x single view vs graph optimization; columns AR_vsd, AR_mssd,
+    AR_mspd, AR (BOP19), ADD(-S) < 0.1 d, AUC of ADD(-S) (0-10 cm), the estimates scored and
+    the median jitter of the object poses in the robot base frame over a scan, over the
+    landmarks seen in two frames or more (single view: ``before``; graph: ``after`` and the
+    online iSAM2 figure).
+
+    Writes ``OUT/report.json`` and ``OUT/report.md``; returns the JSON dict with the
+    Markdown table under ``table``.
+    """
+    out = Path(out)
+    done = done if done is not None else _read_json(out / "stages.json")
+    rows = []
+    for method, meas, opt in ROWS:
+        scores = json.loads((out / "eval" / method / "scores.json").read_text())
+        src = method if method.startswith("slam") else method.replace("prima6d", "slam")
+        jit = _jitter(result_path(out, src).with_name(result_path(out, src).stem + ".jitter.json"))
+        jitter = jit.get("after") if opt == "graph" else jit.get("before")
+        rows.append({"method": method, "measurements": meas, "optimization": opt,
+                     **{k: scores.get(k) for k, _ in COLUMNS},
+                     "estimates": scores.get("estimates_count"), "targets": scores.get("targets_count"),
+                     "jitter": jitter, "jitter_online": jit.get("online") if opt == "graph" else None,
+                     "jitter_landmarks": jit.get("landmarks", 0)})
+    seconds = sum(v["seconds"] for v in done.values())
+    n_train = sum(1 for _ in (out / DATASET / "train_pbr").glob("*/rgb/*")) if (out / DATASET).is_dir() else 0
+    epochs = cfg.model.epochs
+    if epochs is None:
+        run_json = out / "run" / "run.json"
+        epochs = json.loads(run_json.read_text())["config"]["train"]["epochs"] if run_json.is_file() else None
+    scale = (f"objects {', '.join(map(str, cfg.objects))}; {n_train} training images, {epochs} epochs "
+             f"({cfg.model.config}); {cfg.scans.scenes} scans x {cfg.scans.frames} frames; "
+             f"detections {cfg.model.detections}, sigma_o {cfg.model.sigma_o:g}; "
+             f"stage wall time {seconds:.0f} s")
+    head = ["measurements", "optimization", *(h for _, h in COLUMNS), "estimates / targets",
+            "jitter t / r (landmarks)"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cells = [r["measurements"], r["optimization"],
+                 *("-" if r[k] is None else f"{r[k]:.3f}" for k, _ in COLUMNS),
+                 f"{r['estimates']}/{r['targets']}",
+                 _fmt_spread(r["jitter"]) + (f", online {_fmt_spread(r['jitter_online'])}"
+                                             if r["jitter_online"] else "") + f" ({r['jitter_landmarks']})"]
+        lines.append("| " + " | ".join(cells) + " |")
+    table = "\n".join(lines)
+    rep = {"scale": scale, "rows": rows, "seconds": seconds,
+           "stages": {k: v["seconds"] for k, v in done.items()}, "table": f"{scale}\n\n{table}"}
+    _write_json(out / "report.json", {k: v for k, v in rep.items() if k != "table"})
+    md = out / "report.md"
+    tmp = md.with_name(md.name + ".tmp")
+    tmp.write_text(f"# prima6d demo\n\n{scale}\n\n{table}\n\n"
+                   "![a scan frame: RGB, depth, visible masks, x/y/z primitives](plots/scan_labels.png)\n\n"
+                   "Uncertainty vs error of the RGB single views: eval/calibration/*.png\n")
+    os.replace(tmp, md)
+    return rep
+
+
+def sample_figure(data: Path, out_png: Path, split: str = "test", scene_id: int | None = None,
+                  im_id: int | None = None) -> Path:
+    """One image of ``data`` beside its labels: RGB | depth | visible masks | the x, y and z
+    primitives of all instances (each drawn over the dimmed RGB). Written atomically as PNG.
+
+    Default: the first image of the first scene of ``split``.
+    """
+    import numpy as np
+    from PIL import Image
+
+    from evaluation import bop
+
+    scene_id = bop.list_scenes(data, split)[0] if scene_id is None else scene_id
+    sdir = bop.scene_dir(data, split, scene_id)
+    gts = bop.read_scene_gt(sdir / "scene_gt.json")
+    im_id = min(gts) if im_id is None else im_id
+    rgb = bop.read_rgb(bop.image_path(sdir, "rgb", im_id))
+    depth = bop.read_depth(bop.image_path(sdir, "depth", im_id)).astype(np.float32)
+    valid = depth > 0
+    lo, hi = (np.percentile(depth[valid], [1, 99]) if valid.any() else (0.0, 1.0))
+    dep = np.where(valid, 255 * (1 - np.clip((depth - lo) / max(hi - lo, 1e-6), 0, 1)), 0).astype(np.uint8)
+    masks = np.zeros_like(rgb)
+    rng = np.random.default_rng(0)
+    prims = [np.zeros_like(rgb) for _ in range(3)]
+    for gt_id in range(len(gts[im_id])):
+        m = bop.read_mask(bop.image_path(sdir, "mask_visib", im_id, gt_id))
+        masks[m] = rng.integers(64, 256, 3)
+        for a, axis in enumerate("xyz"):
+            p = bop.read_primitive(bop.image_path(sdir, f"primitive_{axis}", im_id, gt_id))
+            prims[a] = np.maximum(prims[a], p)
+    dim = (rgb * 0.35).astype(np.uint8)
+    over = [np.where(p.max(-1, keepdims=True) > 0, p, dim) for p in prims]
+    row = np.concatenate([rgb, np.repeat(dep[..., None], 3, -1), masks, *over], axis=1)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_png.with_name(out_png.stem + ".tmp.png")
+    Image.fromarray(row).save(tmp)
+    os.replace(tmp, out_png)
+    return out_png

@@ -1,0 +1,108 @@
+"""``prima6d demo`` at its smallest scale (configs/demo/quick.yaml), run as a user runs it:
+every stage, one output folder, the table, and a second run that reuses everything."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from evaluation.bop import read_results
+from prima6d.config import load_config
+from prima6d.demo import COLUMNS, ROWS, plan, result_path
+from tests.cli import run
+
+REPO = Path(__file__).resolve().parents[2]
+QUICK = REPO / "configs" / "demo" / "quick.yaml"
+
+
+@pytest.fixture(scope="module")
+def partial_then_full(tmp_path_factory) -> tuple[Path, dict, str]:
+    """``--only render,scan`` first (a run stopped after two stages), then the whole demo."""
+    out = tmp_path_factory.mktemp("demo") / "out"
+    r = run("prima6d", "demo", "--config", str(QUICK), "--out", str(out), "--only", "render,scan", timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    partial = json.loads((out / "stages.json").read_text())
+    r = run("prima6d", "demo", "--config", str(QUICK), "--out", str(out), timeout=1200)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return out, partial, r.stdout
+
+
+@pytest.fixture(scope="module")
+def demo_run(partial_then_full) -> tuple[Path, str]:
+    out, _, stdout = partial_then_full
+    return out, stdout
+
+
+def test_a_run_continues_after_the_stages_an_earlier_run_finished(partial_then_full):
+    _out, partial, stdout = partial_then_full
+    assert list(partial) == ["render", "scan"]
+    assert stdout.count("done in an earlier run") == 2
+    assert "training images (datagen render): done in an earlier run" in stdout
+
+
+def test_every_stage_runs_and_leaves_its_outputs_in_one_folder(demo_run):
+    out, stdout = demo_run
+    stages = plan(load_config(QUICK), out)
+    done = json.loads((out / "stages.json").read_text())
+    assert list(done) == [s.name for s in stages]
+    for s in stages[2:]:  # render and scan ran in the first call
+        assert f"] {s.title}\n  $ " in stdout  # progress: each stage announced with its command
+        for p in s.outputs:
+            assert p.exists() and p.resolve().is_relative_to(out.resolve()), p
+    assert (out / "run" / "obj_000010" / "model.pt").is_file()
+    assert sorted(p.name for p in (out / "eval" / "calibration").glob("*.png"))
+    # the labels picture: RGB | depth | masks | x | y | z primitives, each at the image size
+    fig = np.asarray(Image.open(out / "plots" / "scan_labels.png"))
+    cfg = load_config(QUICK)
+    assert fig.shape == (cfg.height, 6 * cfg.width, 3)
+    assert fig[:, 3 * cfg.width:4 * cfg.width, 0].max() == 255  # a red x bar is drawn
+
+
+def test_the_table_reports_the_scores_of_each_result_file(demo_run):
+    out, stdout = demo_run
+    rep = json.loads((out / "report.json").read_text())
+    assert [(r["method"], r["measurements"], r["optimization"]) for r in rep["rows"]] == list(ROWS)
+    for row in rep["rows"]:
+        scores = json.loads((out / "eval" / row["method"] / "scores.json").read_text())
+        n = len(read_results(result_path(out, row["method"])))
+        assert row["estimates"] == scores["estimates_count"] == n
+        for key, _ in COLUMNS:
+            assert row[key] == scores[key] and 0.0 <= row[key] <= 1.0
+        # BOP19: AR is the mean of the three recalls
+        ar3 = (row["bop19_average_recall_vsd"] + row["bop19_average_recall_mssd"]
+               + row["bop19_average_recall_mspd"]) / 3
+        assert math.isclose(row["bop19_average_recall"], ar3, abs_tol=1e-9)
+    md = (out / "report.md").read_text()
+    for _, h in COLUMNS:
+        assert h in md and h in stdout
+    assert "training images" in md and "epochs" in md  # the scale beside the numbers
+
+
+def test_a_second_run_reuses_every_stage(demo_run):
+    out, _ = demo_run
+    before = {p: p.stat().st_mtime_ns for p in (out / "results").iterdir()}
+    r = run("prima6d", "demo", "--config", str(QUICK), "--out", str(out), timeout=600)
+    assert r.returncode == 0, r.stderr
+    n = len(plan(load_config(QUICK), out))
+    assert r.stdout.count("done in an earlier run") == n
+    assert {p: p.stat().st_mtime_ns for p in (out / "results").iterdir()} == before
+
+
+def test_another_config_in_the_same_folder_is_refused_in_one_line(demo_run):
+    out, _ = demo_run
+    r = run("prima6d", "demo", "--config", str(QUICK), "--out", str(out), "--set", "scans.frames=5")
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "demo.json" in r.stderr and "scans" in r.stderr
+
+
+def test_a_bad_config_field_is_one_line_naming_it(tmp_path):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text("objects: [10]\nmodel: {sigma_o: -1}\n")
+    r = run("prima6d", "demo", "--config", str(cfg), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "sigma_o" in r.stderr and str(cfg) in r.stderr
+    assert not (tmp_path / "o").exists()
