@@ -1,0 +1,118 @@
+"""Sim-to-real check: train on synthetic renders of the real LM-O models, test on real LM-O.
+
+    python benchmarks/lmo_real.py [--lmo ../shared/datasets/lmo-dev] [--objects 1,8,10]
+                                  [--scenes 40] [--config configs/model/tiny.yaml] [--epochs N]
+                                  [--out out/lmo-real]
+
+1. ``datagen render --objects LMO`` with LM-O's models (vertex colours) and field of view
+   (configs/datagen/lmo-train.yaml) -> OUT/synth/train_pbr;
+2. ``model train`` (tiny config) on those renders;
+3. a copy of the real test images with ``datagen gtinfo`` (visible masks and
+   scene_gt_info from the GT poses and the real depth, as bop_toolkit's calc_gt_info),
+   since the sample ships without them and GT detections need the visible boxes;
+4. ``model predict --detections gt`` on the 20 real RGB images (no ICP: the check is RGB);
+5. ``evaluate --metric mssd,mspd`` (BOP19 targets of the sample; no VSD: RGB only).
+
+Prints AR_mssd, AR_mspd (and their mean) per object with the wall time of every stage.
+Every stage reuses what an earlier run left in --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+
+
+def _sh(*args: str) -> float:
+    """Run a CLI as a user does (its progress on the terminal); return its wall time (s)."""
+    t0 = time.perf_counter()
+    print("  $ " + " ".join(args), flush=True)
+    if subprocess.run([str(BIN / args[0]), *args[1:]], check=False).returncode != 0:
+        sys.exit(f"failed: {' '.join(args)}")
+    return time.perf_counter() - t0
+
+
+def real_copy(lmo: Path, dst: Path, obj_ids: list[int]) -> None:
+    """The real test images with only the chosen objects' GT and targets (JSON rewritten,
+    images linked), so that training, prediction and scoring cover the same objects."""
+    tmp = dst.with_name(dst.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(lmo, tmp, symlinks=True, copy_function=lambda s, d: Path(d).symlink_to(Path(s).resolve()),
+                    ignore=shutil.ignore_patterns("*.json"))
+    for src in lmo.rglob("*.json"):
+        rel = src.relative_to(lmo)
+        obj = json.loads(src.read_text())
+        if rel.name == "scene_gt.json":
+            obj = {k: [g for g in v if g["obj_id"] in obj_ids] for k, v in obj.items()}
+        elif rel.name == "test_targets_bop19.json":
+            obj = [t for t in obj if t["obj_id"] in obj_ids]
+        (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp / rel).write_text(json.dumps(obj))
+    tmp.rename(dst)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--lmo", type=Path, default=REPO.parent / "shared" / "datasets" / "lmo-dev")
+    ap.add_argument("--objects", default="1,8,10", help="LM-O object ids (1 ape, 8 driller, 10 eggbox, ...)")
+    ap.add_argument("--scenes", type=int, default=40, help="synthetic training scenes (5 images each)")
+    ap.add_argument("--config", type=Path, default=REPO / "configs" / "model" / "tiny.yaml")
+    ap.add_argument("--epochs", type=int, default=None)
+    ap.add_argument("--out", type=Path, default=REPO / "out" / "lmo-real")
+    args = ap.parse_args()
+    out: Path = args.out
+    ids = [int(o) for o in args.objects.split(",")]
+    synth, real, run = out / "synth", out / "lmo", out / "run"
+    times: dict[str, float] = {}
+    times["datagen render"] = _sh("datagen", "render", "--objects", str(args.lmo), *[a for o in ids for a in (
+        "--obj-ids", str(o))], "--out", str(synth), "--split", "train_pbr", "--scenes", str(args.scenes),
+        "--config", str(REPO / "configs" / "datagen" / "lmo-train.yaml"), "--resume")
+    times["model train"] = _sh("model", "train", "--data", str(synth), "--split", "train_pbr", "--out", str(run),
+                               "--objects", args.objects, "--config", str(args.config), "--no-segnet", "--resume",
+                               *(["--epochs", str(args.epochs)] if args.epochs else []))
+    if not real.is_dir():
+        real_copy(args.lmo, real, ids)
+    if not (real / "test" / "000002" / "scene_gt_info.json").is_file():
+        times["datagen gtinfo"] = _sh("datagen", "gtinfo", "--dataset", str(real), "--split", "test")
+    csv = out / "prima6d_lmo-test.csv"
+    if not csv.is_file():
+        times["model predict"] = _sh("model", "predict", "--data", str(real), "--split", "test", "--weights", str(run),
+                                     "--out", str(csv), "--detections", "gt", "--sigma-o", "inf")
+    ev = out / "eval"
+    if not (ev / "scores.json").is_file():
+        times["evaluate"] = _sh("evaluate", "--metric", "mssd,mspd", "--dataset", str(real), "--split", "test",
+                                "--results", str(csv), "--out", str(ev))
+    s = json.loads((ev / "scores.json").read_text())
+    n_train = sum(1 for _ in (synth / "train_pbr").glob("*/rgb/*"))
+    epochs = json.loads((run / "run.json").read_text())["config"]["train"]["epochs"]
+    print(f"\nscale: {n_train} synthetic training images (objects {args.objects}), {epochs} epochs "
+          f"({args.config.name}); test: {len(list((real / 'test').glob('*/rgb/*')))} real LM-O images, "
+          "GT detections, full axis (sigma_o inf), no ICP")
+    print(f"{'obj':>5} {'AR_mssd':>8} {'AR_mspd':>8}")
+    per = s.get("per_object", {})
+    for o in ids:
+        p = per.get(str(o), {})
+        print(f"{o:>5} {p.get('bop19_average_recall_mssd', float('nan')):>8.3f} "
+              f"{p.get('bop19_average_recall_mspd', float('nan')):>8.3f}")
+    print(f"{'all':>5} {s['bop19_average_recall_mssd']:>8.3f} {s['bop19_average_recall_mspd']:>8.3f}")
+    print("wall time (this run): " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items()))
+    rep = {"scale": {"train_images": n_train, "epochs": epochs, "objects": ids}, "scores": {
+        k: s[k] for k in ("bop19_average_recall_mssd", "bop19_average_recall_mspd")}, "per_object": per,
+        "seconds": times}
+    prev = out / "report.json"
+    if prev.is_file():  # keep the times of stages done in earlier runs
+        rep["seconds"] = {**json.loads(prev.read_text()).get("seconds", {}), **times}
+    prev.write_text(json.dumps(rep, indent=1))
+    print(f"wrote {prev}")
+
+
+if __name__ == "__main__":
+    main()
