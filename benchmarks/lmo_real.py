@@ -1,7 +1,7 @@
 """Sim-to-real check: train on synthetic renders of the real LM-O models, test on real LM-O.
 
     python benchmarks/lmo_real.py [--lmo ../shared/datasets/lmo-dev] [--objects 1,8,10]
-                                  [--scenes 40] [--config configs/model/tiny.yaml] [--epochs N]
+                                  [--scenes 40] [--config configs/model/tiny.yaml] [--epochs 30]
                                   [--out out/lmo-real]
 
 1. ``datagen render --objects LMO`` with LM-O's models (vertex colours) and field of view
@@ -65,7 +65,7 @@ def main() -> None:
     ap.add_argument("--objects", default="1,8,10", help="LM-O object ids (1 ape, 8 driller, 10 eggbox, ...)")
     ap.add_argument("--scenes", type=int, default=40, help="synthetic training scenes (5 images each)")
     ap.add_argument("--config", type=Path, default=REPO / "configs" / "model" / "tiny.yaml")
-    ap.add_argument("--epochs", type=int, default=None)
+    ap.add_argument("--epochs", type=int, default=30, help="pose network epochs (the demo's 30)")
     ap.add_argument("--out", type=Path, default=REPO / "out" / "lmo-real")
     args = ap.parse_args()
     out: Path = args.out
