@@ -22,22 +22,14 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-BIN = Path(sys.executable).parent
+sys.path.insert(0, str(REPO))
 
-
-def _sh(*args: str) -> float:
-    """Run a CLI as a user does (its progress on the terminal); return its wall time (s)."""
-    t0 = time.perf_counter()
-    print("  $ " + " ".join(args), flush=True)
-    if subprocess.run([str(BIN / args[0]), *args[1:]], check=False).returncode != 0:
-        sys.exit(f"failed: {' '.join(args)}")
-    return time.perf_counter() - t0
+from evaluation.bop import write_json
+from prima6d.demo import Stage, console_script, execute
 
 
 def real_copy(lmo: Path, dst: Path, obj_ids: list[int]) -> None:
@@ -71,25 +63,31 @@ def main() -> None:
     out: Path = args.out
     ids = [int(o) for o in args.objects.split(",")]
     synth, real, run = out / "synth", out / "lmo", out / "run"
+    csv, ev = out / "prima6d_lmo-test.csv", out / "eval"
+    # render, train and gtinfo (no outputs listed) always run and skip their own complete work;
+    # predict and evaluate run when their outputs are missing
+    stages = [
+        Stage("datagen render", "", (console_script("datagen"), "render", "--objects", str(args.lmo),
+                                     *[a for o in ids for a in ("--obj-ids", str(o))], "--out", str(synth),
+                                     "--split", "train_pbr", "--scenes", str(args.scenes), "--config",
+                                     str(REPO / "configs" / "datagen" / "lmo-train.yaml"), "--resume"), ()),
+        Stage("model train", "", (console_script("model"), "train", "--data", str(synth), "--split", "train_pbr", "--out",
+                                  str(run), "--objects", args.objects, "--config", str(args.config), "--no-segnet",
+                                  "--resume", "--epochs", str(args.epochs)), ()),
+        Stage("datagen gtinfo", "", (console_script("datagen"), "gtinfo", "--dataset", str(real), "--split", "test"), ()),
+        Stage("model predict", "", (console_script("model"), "predict", "--data", str(real), "--split", "test", "--weights",
+                                    str(run), "--out", str(csv), "--detections", "gt", "--sigma-o", "inf"), (csv,)),
+        Stage("evaluate", "", (console_script("evaluate"), "--metric", "mssd,mspd", "--dataset", str(real), "--split", "test",
+                               "--results", str(csv), "--out", str(ev)), (ev / "scores.json",)),
+    ]
     times: dict[str, float] = {}
-    times["datagen render"] = _sh("datagen", "render", "--objects", str(args.lmo), *[a for o in ids for a in (
-        "--obj-ids", str(o))], "--out", str(synth), "--split", "train_pbr", "--scenes", str(args.scenes),
-        "--config", str(REPO / "configs" / "datagen" / "lmo-train.yaml"), "--resume")
-    times["model train"] = _sh("model", "train", "--data", str(synth), "--split", "train_pbr", "--out", str(run),
-                               "--objects", args.objects, "--config", str(args.config), "--no-segnet", "--resume",
-                               *(["--epochs", str(args.epochs)] if args.epochs else []))
-    if not real.is_dir():
-        real_copy(args.lmo, real, ids)
-    if not (real / "test" / "000002" / "scene_gt_info.json").is_file():
-        times["datagen gtinfo"] = _sh("datagen", "gtinfo", "--dataset", str(real), "--split", "test")
-    csv = out / "prima6d_lmo-test.csv"
-    if not csv.is_file():
-        times["model predict"] = _sh("model", "predict", "--data", str(real), "--split", "test", "--weights", str(run),
-                                     "--out", str(csv), "--detections", "gt", "--sigma-o", "inf")
-    ev = out / "eval"
-    if not (ev / "scores.json").is_file():
-        times["evaluate"] = _sh("evaluate", "--metric", "mssd,mspd", "--dataset", str(real), "--split", "test",
-                                "--results", str(csv), "--out", str(ev))
+    for st in stages:
+        if st.name == "datagen gtinfo" and not real.is_dir():
+            real_copy(args.lmo, real, ids)
+        if st.outputs and all(p.exists() for p in st.outputs):
+            continue
+        print("  $ " + " ".join(st.argv), flush=True)
+        times[st.name] = execute(st)
     s = json.loads((ev / "scores.json").read_text())
     n_train = sum(1 for _ in (synth / "train_pbr").glob("*/rgb/*"))
     epochs = json.loads((run / "run.json").read_text())["config"]["train"]["epochs"]
@@ -106,12 +104,13 @@ def main() -> None:
     print("wall time (this run): " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items()))
     rep = {"scale": {"train_images": n_train, "epochs": epochs, "objects": ids}, "scores": {
         k: s[k] for k in ("bop19_average_recall_mssd", "bop19_average_recall_mspd")}, "per_object": per,
-        "seconds": times}
-    prev = out / "report.json"
-    if prev.is_file():  # keep the times of stages done in earlier runs
-        rep["seconds"] = {**json.loads(prev.read_text()).get("seconds", {}), **times}
-    prev.write_text(json.dumps(rep, indent=1))
-    print(f"wrote {prev}")
+        "runs": []}
+    path = out / "report.json"
+    if path.is_file():  # the wall times of every run so far (a rerun's render/train only check their work)
+        rep["runs"] = json.loads(path.read_text()).get("runs", [])
+    rep["runs"].append({"seconds": times})
+    write_json(path, rep)
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":

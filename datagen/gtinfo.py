@@ -83,8 +83,8 @@ def image_labels(lab: Labeler, objects: Sequence[tuple[int, np.ndarray, np.ndarr
     K = np.asarray(K, np.float64)
     sil, crops = [], []
     for obj_id, R, t in objects:
-        sil.append(lab._full_silhouette(obj_id, R, t, K))  # the 3x render of truncated ones
         crops.append(lab.ren.render_depth_roi(obj_id, R, t, K))
+        sil.append(lab.full_silhouette(obj_id, R, t, K, crops[-1]))  # + the 3x render of truncated ones
     nearest = None
     if depth is None:
         nearest = np.full((H, W), np.inf, np.float32)
@@ -160,7 +160,7 @@ def write_gt_info(dataset: str | Path, split: str, delta: float = DELTA_MM, over
     mdir = bop.models_dir(dataset)
     infos = bop.read_models_info(mdir / "models_info.json")
     todo, n_total, skipped = [], 0, 0
-    for s in scenes:  # check everything first; keep only what is needed later
+    for s in scenes:  # check everything first
         sdir = bop.scene_dir(dataset, split, s)
         gt = bop.read_scene_gt(sdir / "scene_gt.json")
         cams = bop.read_scene_camera(sdir / "scene_camera.json")
@@ -169,8 +169,8 @@ def write_gt_info(dataset: str | Path, split: str, delta: float = DELTA_MM, over
         if not overwrite and _complete(sdir, gt):
             skipped += 1
             continue
-        todo.append((s, len(gt)))
-    done = n_total - sum(n for _, n in todo)
+        todo.append((s, sdir, gt, cams))
+    done = n_total - sum(len(gt) for _, _, gt, _ in todo)
     if progress:
         progress(done, n_total)
 
@@ -190,10 +190,7 @@ def write_gt_info(dataset: str | Path, split: str, delta: float = DELTA_MM, over
 
     n_inst = n_images = 0
     try:
-        for s, _ in todo:
-            sdir = bop.scene_dir(dataset, split, s)
-            gt = bop.read_scene_gt(sdir / "scene_gt.json")
-            cams = bop.read_scene_camera(sdir / "scene_camera.json")
+        for s, sdir, gt, cams in todo:
             out: dict[int, list[bop.GtInfo]] = {}
             for im_id, poses in sorted(gt.items()):
                 size = bop.image_size(dataset, split, s, im_id)

@@ -91,11 +91,13 @@ class Labeler:
             self.ren.add_model(SURFACE_ID + k, v, f)
         return len(meshes)
 
-    def _full_silhouette(self, obj_id: int, R: np.ndarray, t: np.ndarray, K: np.ndarray
-                         ) -> tuple[np.ndarray, int, tuple[int, int, int, int]]:
+    def full_silhouette(self, obj_id: int, R: np.ndarray, t: np.ndarray, K: np.ndarray,
+                        roi: tuple[np.ndarray, tuple[int, int]] | None = None
+                        ) -> tuple[np.ndarray, int, tuple[int, int, int, int]]:
         """In-image mask, pixel count of the whole silhouette (also outside the image)
-        and its bbox in image coordinates (BOP: bbox_obj may extend past the border)."""
-        crop, (x0, y0) = self.ren.render_depth_roi(obj_id, R, t, K)
+        and its bbox in image coordinates (BOP: bbox_obj may extend past the border).
+        ``roi``: this pose's ``render_depth_roi`` if the caller has it already."""
+        crop, (x0, y0) = self.ren.render_depth_roi(obj_id, R, t, K) if roi is None else roi
         mask = np.zeros((self.height, self.width), bool)
         mask[y0:y0 + crop.shape[0], x0:x0 + crop.shape[1]] = crop > 0
         h, w = crop.shape  # the crop is the rectangle the object can cover, clipped to the image
@@ -120,7 +122,7 @@ class Labeler:
         depth, inst = self.ren.render_instances(scene, K)
         masks, visib, infos, prims = [], [], [], []
         for i, (obj_id, R, t) in enumerate(objects):
-            full, n_all, bb_obj = self._full_silhouette(obj_id, R, t, K)
+            full, n_all, bb_obj = self.full_silhouette(obj_id, R, t, K)
             mv = inst == i
             n_vis = int(mv.sum())
             masks.append(full)

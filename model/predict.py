@@ -49,7 +49,7 @@ from evaluation.bop import (
 from evaluation.geometry.primitive import select_keypoints, solve_pnp
 
 from .crop import crop_box, crop_image, to_image
-from .icp import ModelSurface, align_centroids, backproject, icp
+from .icp import IcpResult, ModelSurface, align_centroids, backproject, icp
 from .nets import PrimA6D, SegNet, normalize
 from .train import load_checkpoint, object_dir, resolve_device
 
@@ -203,11 +203,14 @@ def estimate(pred: Prediction, pn: PoseNet, K: np.ndarray, sigma_o: float, depth
         obs = backproject(depth, K, pred.det.mask)
         if len(obs) >= 30 and pn.surface is not None:
             gate = 0.25 * pn.diameter
+
+            def fits(res: IcpResult) -> bool:
+                return bool(np.isfinite(res.rmse) and res.inlier_fraction > 0.3)
+
             res = icp(obs, pn.surface, R, t, max_distance=gate)
-            if not (np.isfinite(res.rmse) and res.inlier_fraction > 0.3):
-                # the PnP translation is beyond the gate: start from the depth centroid instead
+            if not fits(res):  # the PnP translation is beyond the gate: start from the depth centroid
                 res = icp(obs, pn.surface, R, align_centroids(obs, pn.surface, R, t), max_distance=gate)
-            if np.isfinite(res.rmse) and res.inlier_fraction > 0.3:
+            if fits(res):
                 R, t, refined = res.R, res.t, True
     return R, t, norm, refined
 

@@ -23,7 +23,6 @@ config used is kept in ``OUT/demo.json``; another config in the same folder is r
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -32,14 +31,20 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from evaluation.bop import atomic_path
+from evaluation.bop.atomic import write_text
+
 from .config import DemoConfig
 
-__all__ = ["DATASET", "ROWS", "Stage", "StageError", "plan", "report", "run"]
+__all__ = ["CHAINS", "COLUMNS", "DATASET", "ROWS", "Stage", "StageError", "console_script", "evaluate_stage",
+           "execute", "plan", "predict_stage", "report", "result_path", "run", "sample_figure"]
 
 DATASET = "builtin"  # the dataset folder's name, and so the DATASET of the result file names
+#: (single-view method, its refined method, ICP on depth, measurements) of the two chains
+CHAINS = (("prima6drgb", "slamrgb", False, "RGB"), ("prima6drgbd", "slamrgbd", True, "RGB-D (ICP)"))
 #: (result method, measurements, optimization) of the table's rows
-ROWS = (("prima6drgb", "RGB", "single view"), ("slamrgb", "RGB", "graph"),
-        ("prima6drgbd", "RGB-D (ICP)", "single view"), ("slamrgbd", "RGB-D (ICP)", "graph"))
+ROWS = tuple(row for single, refined, _, meas in CHAINS
+             for row in ((single, meas, "single view"), (refined, meas, "graph")))
 #: scores.json keys of the table's columns and their headers
 COLUMNS = (("bop19_average_recall_vsd", "AR_vsd"), ("bop19_average_recall_mssd", "AR_mssd"),
            ("bop19_average_recall_mspd", "AR_mspd"), ("bop19_average_recall", "AR"),
@@ -60,7 +65,7 @@ class Stage:
     outputs: tuple[Path, ...]
 
 
-def _bin(tool: str) -> str:
+def console_script(tool: str) -> str:
     """The console script beside this interpreter (the venv's), else the one on PATH."""
     local = Path(sys.executable).parent / tool
     return str(local) if local.exists() else (shutil.which(tool) or tool)
@@ -82,54 +87,76 @@ def plan(cfg: DemoConfig, out: Path) -> list[Stage]:
     ipc = ["--images-per-scene", str(tr.images_per_scene)] if tr.images_per_scene else []
     stages = [
         Stage("render", "training images (datagen render)",
-              (_bin("datagen"), "render", "--objects", "builtin", *ids, "--out", str(data), "--split",
+              (console_script("datagen"), "render", "--objects", "builtin", *ids, "--out", str(data), "--split",
                "train_pbr", "--scenes", str(tr.scenes), *ipc, "--config", str(tr.datagen), *size,
                "--seed", str(tr.seed), "--resume"),
               (data / "train_pbr",)),
         Stage("scan", "robot scan sequences (datagen scan)",
-              (_bin("datagen"), "scan", "--objects", "builtin", *ids, "--out", str(data), "--split", "test",
+              (console_script("datagen"), "scan", "--objects", "builtin", *ids, "--out", str(data), "--split", "test",
                "--scenes", str(sc.scenes), "--frames", str(sc.frames), "--config", str(sc.datagen), *size,
                "--seed", str(sc.seed), "--resume"),
               (data / "test", data / "test_targets_bop19.json")),
         Stage("train", "pose networks (model train)",
-              (_bin("model"), "train", "--data", str(data), "--split", "train_pbr", "--out", str(run),
+              (console_script("model"), "train", "--data", str(data), "--split", "train_pbr", "--out", str(run),
                "--objects", ",".join(map(str, cfg.objects)), "--config", str(m.config),
                *(["--epochs", str(m.epochs)] if m.epochs else []),
                "--segnet" if m.detections == "segnet" else "--no-segnet", "--resume"),
               (run / "run.json",)),
     ]
-    for method, icp in (("prima6drgb", False), ("prima6drgbd", True)):
+    stages += [predict_stage(cfg, out, single, m.sigma_o, icp) for single, _, icp, _ in CHAINS]
+    for single, refined, _, _ in CHAINS:
         stages.append(Stage(
-            f"predict-{method}", f"single view, {'RGB + ICP on depth' if icp else 'RGB'} (model predict)",
-            (_bin("model"), "predict", "--data", str(data), "--split", "test", "--weights", str(run),
-             "--out", str(result_path(out, method)), "--detections", m.detections,
-             "--sigma-o", str(m.sigma_o), *(["--icp", "--sigma-icp", str(m.sigma_icp)] if icp else [])),
-            (result_path(out, method),)))
-    for method, src in (("slamrgb", "prima6drgb"), ("slamrgbd", "prima6drgbd")):
-        stages.append(Stage(
-            f"refine-{method}", f"graph optimization of {src} (slam refine)",
-            (_bin("slam"), "refine", "--data", str(data), "--split", "test", "--results",
-             str(result_path(out, src)), "--out", str(result_path(out, method)), "--config", str(cfg.slam)),
-            (result_path(out, method),)))
-    for method, _, _ in ROWS:
-        stages.append(Stage(
-            f"evaluate-{method}", f"scores of {method} (evaluate)",
-            (_bin("evaluate"), "--metric", cfg.evaluate.metrics, "--dataset", str(data), "--split", "test",
-             "--results", str(result_path(out, method)), "--out", str(out / "eval" / method),
-             "--workers", str(cfg.evaluate.workers)),
-            (out / "eval" / method / "scores.json",)))
+            f"refine-{refined}", f"graph optimization of {single} (slam refine)",
+            (console_script("slam"), "refine", "--data", str(data), "--split", "test", "--results",
+             str(result_path(out, single)), "--out", str(result_path(out, refined)), "--config", str(cfg.slam)),
+            (result_path(out, refined),)))
+    stages += [evaluate_stage(cfg, out, method) for method, _, _ in ROWS]
     stages.append(Stage(
         "calibration", "uncertainty vs error of prima6drgb (evaluate calibration)",
-        (_bin("evaluate"), "calibration", "--dataset", str(data), "--split", "test", "--results",
+        (console_script("evaluate"), "calibration", "--dataset", str(data), "--split", "test", "--results",
          str(result_path(out, "prima6drgb")), "--out", str(out / "eval" / "calibration")),
         (out / "eval" / "calibration" / "calibration.json",)))
     return stages
 
 
 def _write_json(path: Path, obj: object) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=1) + "\n")
-    os.replace(tmp, path)
+    """Atomic JSON in insertion order (stages.json lists the stages as they ran)."""
+    write_text(path, json.dumps(obj, indent=1) + "\n")
+
+
+def predict_stage(cfg: DemoConfig, out: Path, method: str, sigma_o: float, icp: bool = False) -> Stage:
+    """``model predict`` of the scans into ``result_path(out, method)`` at ``sigma_o``."""
+    m = cfg.model
+    return Stage(
+        f"predict-{method}", f"single view, {'RGB + ICP on depth' if icp else 'RGB'}, sigma_o {sigma_o:g} "
+        "(model predict)",
+        (console_script("model"), "predict", "--data", str(out / DATASET), "--split", "test", "--weights", str(out / "run"),
+         "--out", str(result_path(out, method)), "--detections", m.detections, "--sigma-o", f"{sigma_o:g}",
+         *(["--icp", "--sigma-icp", f"{m.sigma_icp:g}"] if icp else [])),
+        (result_path(out, method),))
+
+
+def evaluate_stage(cfg: DemoConfig, out: Path, method: str) -> Stage:
+    """``evaluate`` of ``result_path(out, method)`` into ``OUT/eval/METHOD/scores.json``."""
+    return Stage(
+        f"evaluate-{method}", f"scores of {method} (evaluate)",
+        (console_script("evaluate"), "--metric", cfg.evaluate.metrics, "--dataset", str(out / DATASET), "--split", "test",
+         "--results", str(result_path(out, method)), "--out", str(out / "eval" / method),
+         "--workers", str(cfg.evaluate.workers)),
+        (out / "eval" / method / "scores.json",))
+
+
+def execute(st: Stage) -> float:
+    """Run a stage's command (its output on this terminal); returns its wall time (s).
+    Raises StageError on a non-zero exit or a missing output."""
+    t0 = time.perf_counter()
+    rc = subprocess.run(list(st.argv), check=False).returncode
+    if rc != 0:
+        raise StageError(f"stage {st.name} failed (exit {rc}): {' '.join(st.argv)}")
+    missing = [str(p) for p in st.outputs if not p.exists()]
+    if missing:
+        raise StageError(f"stage {st.name} wrote no {', '.join(missing)}")
+    return time.perf_counter() - t0
 
 
 def _read_json(path: Path) -> dict:
@@ -182,14 +209,7 @@ def run(cfg: DemoConfig, out: str | Path, log: Callable[[str], None] = print,
             log(f"{head}: done in an earlier run ({done[st.name]['seconds']:.0f} s), reused")
             continue
         log(f"{head}\n  $ {' '.join(st.argv)}")
-        t0 = time.perf_counter()
-        rc = subprocess.run(list(st.argv), check=False).returncode
-        if rc != 0:
-            raise StageError(f"stage {st.name} failed (exit {rc}): {' '.join(st.argv)}")
-        missing = [str(p) for p in st.outputs if not p.exists()]
-        if missing:
-            raise StageError(f"stage {st.name} wrote no {', '.join(missing)}")
-        done[st.name] = {"command": list(st.argv), "seconds": round(time.perf_counter() - t0, 2)}
+        done[st.name] = {"command": list(st.argv), "seconds": round(execute(st), 2)}
         _write_json(record_path, done)
     left = [st.name for st in stages if st.name not in done]
     if left:  # only some stages were asked for
@@ -205,9 +225,12 @@ def run(cfg: DemoConfig, out: str | Path, log: Callable[[str], None] = print,
     return rep
 
 
-def _jitter(path: Path) -> dict:
+def _jitter(out: Path, refined: str) -> dict:
     """The median spread of the landmarks' world poses over the frames (``slam refine``'s
     jitter summary: before = single views, after = refined, online = iSAM2 per frame)."""
+    from slam.refine import sidecar_paths
+
+    path = sidecar_paths(result_path(out, refined))[1]
     return json.loads(path.read_text())["summary"] if path.is_file() else {}
 
 
@@ -233,16 +256,17 @@ def report(cfg: DemoConfig, out: str | Path, done: dict | None = None) -> dict:
     out = Path(out)
     done = done if done is not None else _read_json(out / "stages.json")
     rows = []
-    for method, meas, opt in ROWS:
-        scores = json.loads((out / "eval" / method / "scores.json").read_text())
-        src = method if method.startswith("slam") else method.replace("prima6d", "slam")
-        jit = _jitter(result_path(out, src).with_name(result_path(out, src).stem + ".jitter.json"))
-        jitter = jit.get("after") if opt == "graph" else jit.get("before")
-        rows.append({"method": method, "measurements": meas, "optimization": opt,
-                     **{k: scores.get(k) for k, _ in COLUMNS},
-                     "estimates": scores.get("estimates_count"), "targets": scores.get("targets_count"),
-                     "jitter": jitter, "jitter_online": jit.get("online") if opt == "graph" else None,
-                     "jitter_landmarks": jit.get("landmarks", 0)})
+    for single, refined, _, meas in CHAINS:
+        jit = _jitter(out, refined)  # before = the single views, after / online = the graph's
+        for method, opt in ((single, "single view"), (refined, "graph")):
+            scores = json.loads((out / "eval" / method / "scores.json").read_text())
+            graph = opt == "graph"
+            rows.append({"method": method, "measurements": meas, "optimization": opt,
+                         **{k: scores.get(k) for k, _ in COLUMNS},
+                         "estimates": scores.get("estimates_count"), "targets": scores.get("targets_count"),
+                         "jitter": jit.get("after" if graph else "before"),
+                         "jitter_online": jit.get("online") if graph else None,
+                         "jitter_landmarks": jit.get("landmarks", 0)})
     seconds = sum(v["seconds"] for v in done.values())
     n_train = sum(1 for _ in (out / DATASET / "train_pbr").glob("*/rgb/*")) if (out / DATASET).is_dir() else 0
     epochs = cfg.model.epochs
@@ -267,12 +291,9 @@ def report(cfg: DemoConfig, out: str | Path, done: dict | None = None) -> dict:
     rep = {"scale": scale, "rows": rows, "seconds": seconds,
            "stages": {k: v["seconds"] for k, v in done.items()}, "table": f"{scale}\n\n{table}"}
     _write_json(out / "report.json", {k: v for k, v in rep.items() if k != "table"})
-    md = out / "report.md"
-    tmp = md.with_name(md.name + ".tmp")
-    tmp.write_text(f"# prima6d demo\n\n{scale}\n\n{table}\n\n"
-                   "![a scan frame: RGB, depth, visible masks, x/y/z primitives](plots/scan_labels.png)\n\n"
-                   "Uncertainty vs error of the RGB single views: eval/calibration/*.png\n")
-    os.replace(tmp, md)
+    write_text(out / "report.md", f"# prima6d demo\n\n{scale}\n\n{table}\n\n"
+               "![a scan frame: RGB, depth, visible masks, x/y/z primitives](plots/scan_labels.png)\n\n"
+               "Uncertainty vs error of the RGB single views: eval/calibration/*.png\n")
     return rep
 
 
@@ -310,7 +331,6 @@ def sample_figure(data: Path, out_png: Path, split: str = "test", scene_id: int 
     over = [np.where(p.max(-1, keepdims=True) > 0, p, dim) for p in prims]
     row = np.concatenate([rgb, np.repeat(dep[..., None], 3, -1), masks, *over], axis=1)
     out_png.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_png.with_name(out_png.stem + ".tmp.png")
-    Image.fromarray(row).save(tmp)
-    os.replace(tmp, out_png)
+    with atomic_path(out_png) as tmp:
+        Image.fromarray(row).save(tmp, format="PNG")
     return out_png

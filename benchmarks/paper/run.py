@@ -28,72 +28,50 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import subprocess
 import sys
-import time
 from pathlib import Path
+
+import numpy as np
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
 from evaluation import bop
 from evaluation import calibration as C
+from evaluation.bop.atomic import write_text
 from prima6d import demo as D
 from prima6d.config import load_config
 
-KEYS = (("bop19_average_recall_vsd", "AR_vsd"), ("bop19_average_recall_mssd", "AR_mssd"),
-        ("bop19_average_recall_mspd", "AR_mspd"), ("bop19_average_recall", "AR"),
-        ("add_s_accuracy_0.1d", "ADD(-S)"), ("auc_add_s", "AUC ADD(-S)"))
-
-
-def _sh(argv: list[str]) -> float:
-    t0 = time.perf_counter()
-    print("  $ " + " ".join(argv), flush=True)
-    if subprocess.run(argv, check=False).returncode != 0:
-        sys.exit(f"failed: {' '.join(argv)}")
-    return time.perf_counter() - t0
+KEYS = D.COLUMNS  # the demo table's columns
 
 
 def valid_axis(cfg, out: Path, name: str, sigma_o: float) -> tuple[dict, float]:
-    """Predict with keypoint selection at ``sigma_o`` and score it; returns (scores, seconds)."""
-    data, csv = out / D.DATASET, D.result_path(out, name)
+    """Predict with keypoint selection at ``sigma_o`` and score it (the demo's predict and
+    evaluate stages, reused when their outputs exist); returns (scores, seconds)."""
     secs = 0.0
-    if not csv.is_file():
-        secs += _sh([D._bin("model"), "predict", "--data", str(data), "--split", "test", "--weights",
-                     str(out / "run"), "--out", str(csv), "--detections", cfg.model.detections,
-                     "--sigma-o", f"{sigma_o:.6g}"])
-    ev = out / "eval" / name
-    if not (ev / "scores.json").is_file():
-        secs += _sh([D._bin("evaluate"), "--metric", cfg.evaluate.metrics, "--dataset", str(data), "--split",
-                     "test", "--results", str(csv), "--out", str(ev)])
-    return json.loads((ev / "scores.json").read_text()), secs
-
-
-def median_sigma(csv: Path) -> float:
-    """The median per-axis sigma of a results file's sidecar (no ground truth involved)."""
-    import numpy as np
-
-    ests = bop.read_results(csv)
-    return float(np.median([u.sigma for u in bop.read_uncertainty(bop.uncertainty_path(csv), ests)]))
+    for st in (D.predict_stage(cfg, out, name, sigma_o), D.evaluate_stage(cfg, out, name)):
+        if not all(p.exists() for p in st.outputs):
+            print("  $ " + " ".join(st.argv), flush=True)
+            secs += D.execute(st)
+    return json.loads((out / "eval" / name / "scores.json").read_text()), secs
 
 
 def sweep_values(sigmas: list) -> list[float]:
     """The paper's sigma_o grid 0..0.6, plus the deciles of this network's own per-axis sigmas
     (rounded to 2 significant digits): a briefly trained network's sigmas lie far above 0.6,
     where the paper's grid alone keeps no axis."""
-    import numpy as np
-
     s = np.asarray(sigmas, float).ravel()
     s = s[np.isfinite(s)]
     q = [float(f"{v:.2g}") for v in np.quantile(s, np.linspace(0.1, 1.0, 10)) * 1.0001] if len(s) else []
     return sorted({*map(float, C.SIGMA_O_VALUES), *q})
 
 
-def per_object_calibration(data: Path, csv: Path, obj_ids: list[int], out: Path) -> dict[int, dict]:
-    """Fig. 7 and Fig. 8 per object: evaluation.calibration.analyze on that object's estimates."""
-    ests = bop.read_results(csv)
-    unc = bop.read_uncertainty(bop.uncertainty_path(csv), ests)
+def per_object_calibration(data: Path, ests: list[bop.Estimate], unc: list[bop.Uncertainty], obj_ids: list[int],
+                           out: Path) -> dict[int, dict]:
+    """Fig. 7 and Fig. 8 per object: evaluation.calibration.analyze on that object's estimates
+    (``ests`` and their sidecar records ``unc``)."""
     res = {}
+    targets = bop.read_targets(data / "test_targets_bop19.json")
     for o in obj_ids:
         idx = [i for i, e in enumerate(ests) if e.obj_id == o]
         if not idx:
@@ -103,9 +81,7 @@ def per_object_calibration(data: Path, csv: Path, obj_ids: list[int], out: Path)
         path = odir / "calibration.json"
         if not path.is_file():
             # this object's targets only, so that the sweep's recalls are the object's own
-            odir.mkdir(parents=True, exist_ok=True)
-            targets = [t for t in json.loads((data / "test_targets_bop19.json").read_text()) if t["obj_id"] == o]
-            (odir / "targets.json").write_text(json.dumps(targets))
+            bop.write_targets(odir / "targets.json", [t for t in targets if t.obj_id == o])
             C.analyze(data, [ests[i] for i in idx], [unc[i] for i in idx], out_dir=odir, split="test",
                       sigma_o_values=sweep_values([unc[i].sigma for i in idx]), targets_file=odir / "targets.json")
         res[o] = json.loads(path.read_text())
@@ -186,7 +162,9 @@ def main() -> None:
     demo_rep = D.run(cfg, out)
     main_csv = D.result_path(out, "prima6drgb")
     full = json.loads((out / "eval" / "prima6drgb" / "scores.json").read_text())
-    med = median_sigma(main_csv)
+    ests = bop.read_results(main_csv)
+    unc = bop.read_uncertainty(bop.uncertainty_path(main_csv), ests)
+    med = float(np.median([u.sigma for u in unc]))  # no ground truth involved
     secs = 0.0
     axes_rows = [("full (sigma_o = inf)", full)]
     for name, sigma_o, label in (("prima6dvalidpaper", 0.4, "valid, sigma_o 0.4 (paper)"),
@@ -195,7 +173,7 @@ def main() -> None:
         axes_rows.append((label, scores))
         secs += t
     data = out / D.DATASET
-    calib = per_object_calibration(data, main_csv, cfg.objects, out / "calibration")
+    calib = per_object_calibration(data, ests, unc, cfg.objects, out / "calibration")
     infos = bop.read_models_info(data / "models" / "models_info.json")
     symmetry = {o: ("continuous" if len(infos[o].symmetries_continuous) else
                     "discrete" if len(infos[o].symmetries_discrete) else "none") for o in cfg.objects}
@@ -203,13 +181,12 @@ def main() -> None:
     text = write_report(cfg, out, demo_rep, axes_rows, calib, symmetry, seconds)
     if args.discussion and args.discussion.is_file():
         text += "\n" + args.discussion.read_text()
-    (out / "paper.md").write_text(text)
-    (out / "paper.json").write_text(json.dumps({"scale": demo_rep["scale"], "axes": dict(axes_rows),
-                                                "calibration": {str(o): {k: c.get(k) for k in (
-                                                    "n_matched", "spearman_keypoint", "spearman_add",
-                                                    "mean_keypoint_error_px", "mean_add_error_mm", "sweep")}
-                                                    for o, c in calib.items()},
-                                                "table": demo_rep["rows"]}, indent=1))
+    write_text(out / "paper.md", text)
+    bop.write_json(out / "paper.json", {"scale": demo_rep["scale"], "axes": dict(axes_rows), "table": demo_rep["rows"],
+                                        "calibration": {str(o): {k: c.get(k) for k in (
+                                            "n_matched", "spearman_keypoint", "spearman_add",
+                                            "mean_keypoint_error_px", "mean_add_error_mm", "sweep")}
+                                            for o, c in calib.items()}})
     print(f"wrote {out / 'paper.md'} and {out / 'paper.json'}")
 
 
