@@ -2,10 +2,13 @@
 SHELL := /bin/bash
 VENV ?= .venv
 PY := $(VENV)/bin/python
+LOCK := requirements.lock
 APT_PACKAGES := libllvm19 libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libosmesa6 libglu1-mesa
 STAMP := $(VENV)/.installed
+# The extras the lock covers: everything ([all] without the self-reference) and [dev].
+LOCK_EXTRAS := eval-extra dask datagen model slam dev
 
-.PHONY: setup system-deps demo test clean
+.PHONY: setup system-deps lock demo test clean
 
 setup: $(STAMP)
 
@@ -17,14 +20,21 @@ system-deps:
 	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends $(APT_PACKAGES); \
 	fi
 
-# torch==2.13.0 first: pip takes the CPU build from this machine's disk, and the
-# pinned requirement keeps the package install from pulling a CUDA build.
-$(STAMP): pyproject.toml | system-deps
+# Exactly the locked versions and nothing else (--no-deps: a package the lock lacks is an
+# error in `pip check`, not a silent download); torch==2.13.0+cpu is the CPU build on this
+# machine's disk. Then this project, editable, built with the locked setuptools.
+$(STAMP): $(LOCK) pyproject.toml | system-deps
 	test -x $(PY) || python3.11 -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e '.[dev]'
+	$(PY) -m pip install -q --no-deps -r $(LOCK)
+	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
+	$(PY) -m pip check
 	touch $(STAMP)
+
+# Re-resolve the lock from pyproject.toml's ranges (newest versions that fit), on purpose:
+# review the diff, run `make test`, commit both.
+lock: setup
+	$(VENV)/bin/pip-compile -q --upgrade --allow-unsafe --strip-extras --no-emit-index-url \
+	  --no-emit-find-links $(addprefix --extra ,$(LOCK_EXTRAS)) --output-file $(LOCK) pyproject.toml
 
 # The main job on the built-in objects: training data and robot scans, the pose networks,
 # single-view prediction (RGB, RGB + ICP), slam refinement, evaluation and the table
