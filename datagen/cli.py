@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from evaluation import bop
-from evaluation.clitools import run
+from prima6d_common.cli import run
 from evaluation.geometry.symmetry import symmetry_class
 
 from .config import ConfigError, load_config

@@ -11,7 +11,7 @@ from typing import Annotated
 
 from pydantic import AfterValidator, Field
 
-from evaluation.yamlconfig import ConfigError, StrictConfig, load_yaml  # noqa: F401  (ConfigError re-exported)
+from prima6d_common.config import ConfigError, StrictConfig, load_yaml  # noqa: F401  (ConfigError re-exported)
 
 
 def _ordered(v: tuple) -> tuple:

@@ -17,7 +17,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from . import bop, bop19
-from .clitools import run
+from prima6d_common.cli import run
 
 app = typer.Typer(help="BOP evaluation of 6D pose results.", add_completion=False, pretty_exceptions_enable=False)
 

@@ -7,8 +7,8 @@ from typing import Annotated
 
 import typer
 
-from evaluation.clitools import run
-from evaluation.yamlconfig import ConfigError
+from prima6d_common.cli import run
+from prima6d_common.config import ConfigError
 
 app = typer.Typer(help="PrimA6D++ pose network: training and inference.",
                   no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)

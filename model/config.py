@@ -12,7 +12,7 @@ from pathlib import Path
 from pydantic import Field
 
 from datagen.config import Range
-from evaluation.yamlconfig import ConfigError, StrictConfig, load_yaml
+from prima6d_common.config import ConfigError, StrictConfig, load_yaml
 
 __all__ = ["ConfigError", "DataConfig", "ModelConfig", "NetConfig", "SegConfig", "TrainConfig", "load_config"]
 

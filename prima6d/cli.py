@@ -11,7 +11,7 @@ from typing import Annotated
 import typer
 import yaml
 
-from evaluation.clitools import run
+from prima6d_common.cli import run
 
 from .config import ConfigError, load_config
 from .demo import StageError

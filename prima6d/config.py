@@ -12,7 +12,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from evaluation.yamlconfig import ConfigError, StrictConfig, load_yaml
+from prima6d_common.config import ConfigError, StrictConfig, load_yaml
 
 __all__ = ["ConfigError", "DemoConfig", "load_config"]
 

@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-from evaluation.clitools import run
+from prima6d_common.cli import run
 
 from .config import ConfigError
 

@@ -1,8 +1,7 @@
-"""Shared fixtures: the real LM-O sample in ../shared and a session-wide built-in set."""
+"""Shared fixtures: the real LM-O sample in ../shared and the shipped built-in set."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
@@ -20,24 +19,8 @@ def lmo_dev() -> Path:
 
 
 @pytest.fixture(scope="session")
-def builtin_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A private cache folder in which the built-in set is generated once per session."""
-    root = tmp_path_factory.mktemp("prima6d-cache")
-    old = os.environ.get("PRIMA6D_CACHE")
-    os.environ["PRIMA6D_CACHE"] = str(root)
-    from datagen.objects import sets
-
-    sets.ensure_builtin()
-    yield root
-    if old is None:
-        os.environ.pop("PRIMA6D_CACHE", None)
-    else:
-        os.environ["PRIMA6D_CACHE"] = old
-
-
-@pytest.fixture(scope="session")
-def builtin_set(builtin_cache: Path):
-    """The built-in ObjectSet (read back from its BOP files)."""
+def builtin_set():
+    """The built-in ObjectSet (the committed BOP files)."""
     from datagen.objects import sets
 
     return sets.resolve("builtin")

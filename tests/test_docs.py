@@ -95,7 +95,7 @@ def _tail(text: str, n: int = TAIL_LINES) -> str:
 
 
 @pytest.mark.parametrize("rel", DOC_FILES)
-def test_bash_blocks_run(rel: str, builtin_cache: Path, tmp_path: Path):
+def test_bash_blocks_run(rel: str, tmp_path: Path):
     blocks = bash_blocks((REPO / rel).read_text(encoding="utf-8"))
     for b in blocks:
         assert b.skip_reason is None or b.skip_reason, (
@@ -113,7 +113,7 @@ def test_bash_blocks_run(rel: str, builtin_cache: Path, tmp_path: Path):
     script = tmp_path / "doc.sh"
     script.write_text(_script(rel, blocks), encoding="utf-8")
     env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}", "PYOPENGL_PLATFORM": "egl",
-           "OMP_NUM_THREADS": "2", "PRIMA6D_CACHE": str(builtin_cache), "COLUMNS": "120"}
+           "OMP_NUM_THREADS": "2", "COLUMNS": "120"}
     env.pop("VIRTUAL_ENV", None)
     log = tmp_path / "doc.log"
     start = time.perf_counter()

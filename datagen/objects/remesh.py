@@ -6,12 +6,19 @@ distance field, multisampled, offset 0, cell 0.25 mm) and Quadric Edge Collapse
 Decimation to 2.5 % of the faces. The same filters run here through pymeshlab; the
 cell defaults to 1 mm (16x less work) with the decimation target scaled by
 (cell / 0.25)^2 so that the final vertex density matches BOP's.
+
+The resampling's memory grows with the grid (bounding box / cell)^3 and, on some inputs,
+without bound (built-in part 6 as manifold3d 4.0.0 makes it: past 24 GB at a 1 mm cell):
+:func:`remesh_for_eval_limited` estimates the grid first and runs the filters in a child
+process under a memory limit (:mod:`prima6d_common.limits`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pymeshlab
+
+from prima6d_common.limits import BudgetError, check_budget, run_limited
 
 BOP_CELL_MM = 0.25
 BOP_TARGET_PERC = 0.025
@@ -41,3 +48,39 @@ def remesh_for_eval(vertices: np.ndarray, faces: np.ndarray, cell_mm: float = 1.
     ms.compute_normal_per_vertex()
     m = ms.current_mesh()
     return m.vertex_matrix().copy(), m.face_matrix().copy(), m.vertex_normal_matrix().copy()
+
+
+#: Memory per cell of the resampling grid, an upper bound of the peak RSS growth per grid
+#: cell measured on built-in parts 1, 2, 6 and 8 at cells of 0.5 and 1 mm (35-86 bytes).
+BYTES_PER_CELL = 96
+
+
+def grid_cells(vertices: np.ndarray, cell_mm: float) -> tuple[int, int, int]:
+    """The resampling grid's size (cells per axis) for ``vertices`` (n, 3) mm: the
+    bounding box in cells, plus a margin of 2 cells per side, as MeshLab pads it."""
+    v = np.asarray(vertices, np.float64)
+    size = v.max(axis=0) - v.min(axis=0)
+    nx, ny, nz = (int(np.ceil(s / cell_mm)) + 4 for s in size)
+    return nx, ny, nz
+
+
+def check_remesh_budget(vertices: np.ndarray, cell_mm: float, name: str, limit_mb: int | None = None) -> None:
+    """Refuse (BudgetError, one line naming ``name``) a resampling whose grid needs more
+    memory than the limit of :mod:`prima6d_common.limits`."""
+    if not (np.isfinite(cell_mm) and cell_mm > 0):
+        raise BudgetError(f"{name}: uniform resampling cell {cell_mm!r} mm must be a positive number")
+    nx, ny, nz = grid_cells(vertices, cell_mm)
+    cells = float(nx) * ny * nz
+    check_budget(f"{name}: uniform resampling", cells * BYTES_PER_CELL / 2**20,
+                 f"a grid of {nx} x {ny} x {nz} cells of {cell_mm:g} mm", limit_mb)
+
+
+def remesh_for_eval_limited(vertices: np.ndarray, faces: np.ndarray, cell_mm: float = 1.0, *,
+                            name: str, limit_mb: int | None = None
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`remesh_for_eval` under a memory budget: the grid estimate first, then the
+    work in a child process limited to ``limit_mb`` MB. Raises BudgetError (one line
+    naming ``name``) instead of growing without bound."""
+    check_remesh_budget(vertices, cell_mm, name, limit_mb)
+    return run_limited(remesh_for_eval, vertices, faces, cell_mm, what=f"{name}: uniform resampling",
+                       limit_mb=limit_mb)

@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from prima6d_common.errors import UserError
+
 #: Max. absolute entry of R^T R - I accepted for a rotation matrix. Real BOP ground
 #: truth is not exactly orthonormal (LM-O scene 2 reaches 9.4e-3, from its original
 #: annotation); 2e-2 accepts it and still rejects scaled (1.02 x R and beyond),
@@ -21,7 +23,7 @@ import numpy as np
 ROTATION_TOL = 2e-2
 
 
-class FormatError(ValueError):
+class FormatError(UserError, ValueError):
     """Bad content in a BOP file: the message names the file and the field."""
 
     def __init__(self, path: str | Path, field: str | None, problem: str) -> None:

@@ -1,5 +1,5 @@
 """The built-in object set: composition, mesh quality, exact symmetry annotations,
-evaluation models and determinism.
+evaluation models (the shipped files; their regeneration: test_builtin_build.py).
 
 Symmetry checks (on the files as written, read back through evaluation.bop):
 - soundness: every annotated transform (and sampled angles of every continuous
@@ -193,17 +193,6 @@ def test_eval_models_follow_the_cad_surface(builtin_set):
         assert np.percentile(back, 99) < 1.0
         e = np.linalg.norm(ev.vertices[ev.edges_unique[:, 0]] - ev.vertices[ev.edges_unique[:, 1]], axis=1)
         assert np.median(e) < 5.0  # uniformly resampled, no long CAD slivers
-
-
-def test_generation_is_byte_identical(builtin_set, tmp_path):
-    from datagen.objects import sets
-
-    sets.write_builtin(tmp_path)
-    for sub, src in (("models", builtin_set.models_dir), ("models_eval", builtin_set.models_eval_dir)):
-        names = sorted(p.name for p in src.iterdir())
-        assert names == sorted(p.name for p in (tmp_path / sub).iterdir())
-        for n in names:
-            assert (src / n).read_bytes() == (tmp_path / sub / n).read_bytes(), f"{sub}/{n} differs"
 
 
 def test_ply_headers_name_the_part(builtin_set):

@@ -16,8 +16,8 @@ def _run(args: list[str], env_extra: dict[str, str] | None = None) -> subprocess
     return run(*args, env_extra=env_extra, timeout=300)
 
 
-def test_list_builtin_shows_symmetry_classes(builtin_cache, builtin_set):
-    r = _run(["datagen", "objects", "list"], {"PRIMA6D_CACHE": str(builtin_cache), "COLUMNS": "160"})
+def test_list_builtin_shows_symmetry_classes(builtin_set):
+    r = _run(["datagen", "objects", "list"], {"COLUMNS": "160"})
     assert r.returncode == 0, r.stderr
     for i in builtin_set.obj_ids:
         assert builtin_set.names[i] in r.stdout
@@ -25,9 +25,8 @@ def test_list_builtin_shows_symmetry_classes(builtin_cache, builtin_set):
     assert "discrete 4-fold (8 poses)" in r.stdout  # the square washer's D4 group
 
 
-def test_export_builtin(builtin_cache, builtin_set, tmp_path):
-    r = _run(["datagen", "objects", "export", "--set", "builtin", "--out", str(tmp_path / "bi")],
-             {"PRIMA6D_CACHE": str(builtin_cache)})
+def test_export_builtin(builtin_set, tmp_path):
+    r = _run(["datagen", "objects", "export", "--set", "builtin", "--out", str(tmp_path / "bi")])
     assert r.returncode == 0, r.stderr
     for sub in ("models", "models_eval"):
         infos = bop.read_models_info(tmp_path / "bi" / sub / "models_info.json")

@@ -21,17 +21,17 @@ REPO = Path(__file__).resolve().parents[2]
 TINY = REPO / "configs" / "datagen" / "tiny.yaml"
 
 
-def _render(out: Path, *args: str, env_extra: dict | None = None, check: bool = True) -> subprocess.CompletedProcess:
-    r = run("datagen", "render", "--objects", "builtin", "--out", out, "--config", TINY, *args, env_extra=env_extra)
+def _render(out: Path, *args: str, check: bool = True) -> subprocess.CompletedProcess:
+    r = run("datagen", "render", "--objects", "builtin", "--out", out, "--config", TINY, *args)
     if check:
         assert r.returncode == 0, r.stderr
     return r
 
 
 @pytest.fixture(scope="module")
-def dataset(builtin_cache, tmp_path_factory) -> Path:
+def dataset(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("dg") / "ds"
-    _render(out, "--scenes", "2", "--split", "test", "--seed", "3", env_extra={"PRIMA6D_CACHE": str(builtin_cache)})
+    _render(out, "--scenes", "2", "--split", "test", "--seed", "3")
     return out
 
 
@@ -155,17 +155,16 @@ def _same_dataset(a: Path, b: Path) -> None:
         assert (a / f).read_bytes() == (b / f).read_bytes(), f
 
 
-def test_same_seed_same_dataset_and_workers_do_not_matter(builtin_cache, tmp_path):
-    env = {"PRIMA6D_CACHE": str(builtin_cache)}
-    _render(tmp_path / "a", "--scenes", "2", "--seed", "5", env_extra=env)
-    _render(tmp_path / "b", "--scenes", "2", "--seed", "5", "--workers", "2", env_extra=env)
+def test_same_seed_same_dataset_and_workers_do_not_matter(tmp_path):
+    _render(tmp_path / "a", "--scenes", "2", "--seed", "5")
+    _render(tmp_path / "b", "--scenes", "2", "--seed", "5", "--workers", "2")
     _same_dataset(tmp_path / "a", tmp_path / "b")
 
 
-def test_resume_after_a_kill(builtin_cache, tmp_path):
-    env = {**os.environ, "PRIMA6D_CACHE": str(builtin_cache)}
+def test_resume_after_a_kill(tmp_path):
+    env = dict(os.environ)
     args = ["--scenes", "3", "--images-per-scene", "4", "--seed", "9"]
-    _render(tmp_path / "ref", *args, env_extra={"PRIMA6D_CACHE": str(builtin_cache)})
+    _render(tmp_path / "ref", *args)
     out = tmp_path / "killed"
     proc = subprocess.Popen([str(BIN / "datagen"), "render", "--objects", "builtin", "--out", str(out),
                              "--config", str(TINY), *args], env=env, stdout=subprocess.DEVNULL,
@@ -177,9 +176,9 @@ def test_resume_after_a_kill(builtin_cache, tmp_path):
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     assert (split / "000000").is_dir() and not (split / "000002").exists()
-    again = _render(out, *args, check=False, env_extra={"PRIMA6D_CACHE": str(builtin_cache)})
+    again = _render(out, *args, check=False)
     assert again.returncode == 2 and "--resume" in again.stderr  # refuses to overwrite silently
-    _render(out, *args, "--resume", env_extra={"PRIMA6D_CACHE": str(builtin_cache)})
+    _render(out, *args, "--resume")
     assert not list(split.glob(".*.tmp"))
     _same_dataset(tmp_path / "ref", out)
 
@@ -191,12 +190,11 @@ def test_bad_config_names_the_field(tmp_path):
     assert r.returncode == 2 and "bad.yaml: field 'render.spp'" in r.stderr and r.stderr.count("\n") == 1
 
 
-def test_scan_sequence_is_consistent_with_the_robot(builtin_cache, tmp_path):
+def test_scan_sequence_is_consistent_with_the_robot(tmp_path):
     from slam import kinematics as kin
 
     out = tmp_path / "scan"
-    r = run("datagen", "scan", "--out", out, "--frames", "12", "--config", TINY, timeout=600,
-            env_extra={"PRIMA6D_CACHE": str(builtin_cache)})
+    r = run("datagen", "scan", "--out", out, "--frames", "12", "--config", TINY, timeout=600)
     assert r.returncode == 0, r.stderr
     sdir = bop.scene_dir(out, "test", 0)
     robot = bop.read_scene_robot(sdir / "scene_robot.json")

@@ -14,12 +14,12 @@ OBJ_IDS = (10, 5)
 
 
 @pytest.fixture(scope="session")
-def crop_set(builtin_cache: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+def crop_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """2 scenes x 3 images of 256 x 192 px with objects 10 and 5 (split train_pbr)."""
     out = tmp_path_factory.mktemp("model-data") / "ds"
     ids = [a for o in OBJ_IDS for a in ("--obj-ids", str(o))]
     r = run("datagen", "render", "--objects", "builtin", *ids, "--out", out,
             "--config", REPO / "configs" / "datagen" / "tiny.yaml", "--scenes", "2", "--images-per-scene", "3",
-            "--width", "256", "--height", "192", "--seed", "5", env_extra={"PRIMA6D_CACHE": str(builtin_cache)})
+            "--width", "256", "--height", "192", "--seed", "5")
     assert r.returncode == 0, r.stderr
     return out

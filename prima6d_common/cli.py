@@ -9,12 +9,11 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable
 
-from .bop.dataset import DatasetNotFoundError
-from .bop.validate import FormatError
+from .errors import UserError
 
-#: Exceptions that are the user's input, not a bug.
-USER_ERRORS: tuple[type[BaseException], ...] = (FormatError, DatasetNotFoundError, KeyError, FileNotFoundError,
-                                                FileExistsError)
+#: Exceptions that are the user's input, not a bug (evaluation's FormatError, ConfigError and
+#: BudgetError are UserErrors; a missing dataset is a FileNotFoundError).
+USER_ERRORS: tuple[type[BaseException], ...] = (UserError, KeyError, FileNotFoundError, FileExistsError)
 
 
 def run(app: Callable[..., object], prog: str, extra: tuple[type[BaseException], ...] = ()) -> None:

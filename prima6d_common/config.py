@@ -13,10 +13,12 @@ from typing import TypeVar
 import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+from .errors import UserError
+
 __all__ = ["ConfigError", "StrictConfig", "load_yaml"]
 
 
-class ConfigError(ValueError):
+class ConfigError(UserError, ValueError):
     """An invalid config file or override: the message names the file and the field."""
 
 
