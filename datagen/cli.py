@@ -10,8 +10,9 @@ from rich.console import Console
 from rich.table import Table
 
 from evaluation import bop
-from prima6d_common.cli import run
 from evaluation.geometry.symmetry import symmetry_class
+from prima6d_common.cli import run
+from prima6d_common.progress import progress
 
 from .config import ConfigError, load_config
 from .objects import sets
@@ -59,7 +60,7 @@ def _generate(out: Path, objects: str, obj_ids: list[int] | None, split: str, sc
     import os
     import time
 
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
     from . import pipeline
 
@@ -77,8 +78,8 @@ def _generate(out: Path, objects: str, obj_ids: list[int] | None, split: str, sc
     n_images = len(jobs) * cfg.images_per_scene
     start = time.perf_counter()
     done = [0]
-    with Progress(TextColumn("[bold]images"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.description}"),
-                  TimeElapsedColumn()) as prog:
+    with progress(TextColumn("[bold]images"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.description}"),
+                  TimeElapsedColumn(), name="images") as prog:
         task = prog.add_task("", total=n_images)
 
         def tick(n: int) -> None:
@@ -140,11 +141,9 @@ def augment(
     seed: SeedOpt = 0,
 ) -> None:
     """Offline photometric augmentation of a split into a new split (labels linked)."""
-    from rich.progress import Progress
-
     from .augment_dataset import augment_split
 
-    with Progress() as prog:
+    with progress(name="scenes") as prog:
         task = prog.add_task("scenes", total=None)
         try:
             n = augment_split(dataset, split, out_split or f"{split}_aug", config, seed,
@@ -163,11 +162,9 @@ def primitives(
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Re-render existing primitive images.")] = False,
 ) -> None:
     """Render primitive_x|y|z images for an existing BOP dataset from its scene_gt."""
-    from rich.progress import Progress
-
     from .primitives import write_primitives
 
-    with Progress() as prog:
+    with progress(name="scenes") as prog:
         task = prog.add_task("scenes", total=None)
         n = write_primitives(dataset, split, overwrite,
                              progress=lambda done, total: prog.update(task, completed=done, total=total))
@@ -183,11 +180,9 @@ def gtinfo(
 ) -> None:
     """Masks, visible masks and scene_gt_info.json of an existing BOP split from its
     scene_gt (bop_toolkit's calc_gt_masks + calc_gt_info; depth/ where present)."""
-    from rich.progress import Progress
-
     from .gtinfo import write_gt_info
 
-    with Progress() as prog:
+    with progress(name="images") as prog:
         task = prog.add_task("images", total=None)
         s = write_gt_info(dataset, split, delta, overwrite,
                           progress=lambda done, total: prog.update(task, completed=done, total=total))

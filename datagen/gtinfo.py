@@ -41,6 +41,7 @@ import numpy as np
 
 from evaluation import bop
 from evaluation.errors import depth_to_distance
+from prima6d_common.tmpfiles import clean_stale
 
 from .labels import Labeler, bbox
 
@@ -157,6 +158,7 @@ def write_gt_info(dataset: str | Path, split: str, delta: float = DELTA_MM, over
         raise ValueError(f"delta must be >= 0 mm, got {delta}")
     dataset = Path(dataset)
     scenes = bop.list_scenes(dataset, split)
+    clean_stale(dataset / split, recursive=True)  # temporaries of a killed earlier run
     mdir = bop.models_dir(dataset)
     infos = bop.read_models_info(mdir / "models_info.json")
     todo, n_total, skipped = [], 0, 0

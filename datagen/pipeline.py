@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from evaluation import bop
+from prima6d_common.tmpfiles import clean_stale, tmp_name
 
 from .config import DatagenConfig
 
@@ -160,10 +161,11 @@ def complete_scenes(split_dir: Path) -> set[int]:
 def write_dataset_files(out: Path, models_dir: Path, models_eval_dir: Path | None, cfg: DatagenConfig) -> None:
     """models/ (and models_eval/) of the object set and camera.json, once per dataset."""
     w, h, K = camera_matrix(cfg)
+    clean_stale(out)  # temporaries of a killed earlier run
     for src, name in ((models_dir, "models"), (models_eval_dir, "models_eval")):
         if src is None or (out / name / "models_info.json").is_file():
             continue
-        tmp = out / f".{name}.tmp{os.getpid()}"
+        tmp = out / tmp_name(name)
         shutil.rmtree(tmp, ignore_errors=True)
         shutil.copytree(src, tmp)
         os.replace(tmp, out / name)

@@ -13,11 +13,14 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from . import bop, bop19
 from prima6d_common.cli import run
+from prima6d_common.progress import progress
+from prima6d_common.tmpfiles import clean_stale
+
+from . import bop, bop19
 
 app = typer.Typer(help="BOP evaluation of 6D pose results.", add_completion=False, pretty_exceptions_enable=False)
 
@@ -55,8 +58,9 @@ def main_cmd(
     if symmetric not in ("bop", "posecnn"):
         raise typer.BadParameter("bop or posecnn", param_hint="--symmetric")
     n_workers = os.cpu_count() or 1 if workers == 0 else workers
-    with Progress(TextColumn("[bold]scenes"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  transient=False) as prog:
+    clean_stale(out, recursive=True)  # temporaries of a killed earlier run
+    with progress(TextColumn("[bold]scenes"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  transient=False, name="scenes") as prog:
         task = prog.add_task("eval", total=None)
         scores = bop19.evaluate(dataset, results, split=split, metrics=metrics, targets_file=targets,
                                 workers=n_workers, scheduler=scheduler, cache_dir=out / "errors",

@@ -47,7 +47,10 @@ only on output; per mesh and render three passes:
   back of a face from outside: add_model finds self-intersections (pymeshlab) and
   measures the winding number just inside each patch between them; faces whose inner
   side can border the outside (winding number 0), and the self-intersecting faces
-  themselves, are never culled.
+  themselves, are never culled. The self-intersection test needs pymeshlab (the
+  ``eval-extra`` or ``datagen`` extra) and runs on meshes of up to
+  MAX_SELF_INTERSECTION_FACES faces; without it, or above that, no face of a mesh is
+  culled: the same images, rendered more slowly.
 
 The kernels repeat the float64 operations of the former vectorized numpy rasterizer one
 for one (``tests/evaluation/test_render.py`` keeps that implementation as the reference
@@ -377,6 +380,11 @@ def _winding_flips(tm) -> np.ndarray | None:
     return flip if ok else None
 
 
+#: Largest mesh (faces) whose self-intersections are searched for culling (memory grows
+#: with the faces; a larger mesh is drawn unculled).
+MAX_SELF_INTERSECTION_FACES = 2_000_000
+
+
 def _winding_number(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, w: np.ndarray, q) -> float:
     """Generalized winding number at point q of the triangles (p0, p1, p2) (k, 3) each,
     weighted by w (k,) (+1 / -1: orientation; 0: left out); Van Oosterom-Strackee."""
@@ -398,7 +406,12 @@ def _exposed_backs(v: np.ndarray, f: np.ndarray, sign: np.ndarray, adj: np.ndarr
     cut along its self-intersecting faces (these count as exposed) into patches whose
     inner side has one winding number each, measured just inside one face per patch
     (at two depths, which must agree, else the patch counts as exposed)."""
-    import pymeshlab
+    if len(f) > MAX_SELF_INTERSECTION_FACES:  # over budget: cull nothing (same image, slower)
+        return np.ones(len(f), bool)
+    try:
+        import pymeshlab
+    except ImportError:  # the base install has no self-intersection test: cull nothing
+        return np.ones(len(f), bool)
 
     ms = pymeshlab.MeshSet()
     try:

@@ -51,6 +51,12 @@ from dataclasses import dataclass
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 import numpy as np  # noqa: E402
+
+try:
+    import OpenGL  # noqa: E402, F401
+except ImportError:  # the base install: evaluation rasterizes on the CPU (evaluation.raster)
+    raise ImportError("evaluation.render needs PyOpenGL: pip install 'prima6d[eval-extra]' "
+                      "(evaluation itself uses the CPU rasterizer, evaluation.raster)") from None
 from OpenGL import EGL as egl  # noqa: E402
 from OpenGL import GL as gl  # noqa: E402
 from OpenGL import platform as gl_platform  # noqa: E402

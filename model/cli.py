@@ -9,6 +9,7 @@ import typer
 
 from prima6d_common.cli import run
 from prima6d_common.config import ConfigError
+from prima6d_common.progress import progress
 
 app = typer.Typer(help="PrimA6D++ pose network: training and inference.",
                   no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
@@ -63,13 +64,7 @@ def train(
     every process takes a share of each batch (DistributedDataParallel)."""
     import os
 
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeRemainingColumn,
-    )
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeRemainingColumn
 
     from . import train as T
     from .config import load_config
@@ -78,8 +73,9 @@ def train(
     cfg = load_config(config, **{"train.epochs": epochs})
     ids = parse_ids(objects) or sorted(object_diameters(data))
     rank0 = int(os.environ.get("RANK", "0")) == 0
-    with Progress(TextColumn("[bold]{task.fields[name]}"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("{task.description}"), TimeRemainingColumn(), disable=not rank0) as prog:
+    with progress(TextColumn("[bold]{task.fields[name]}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("{task.description}"), TimeRemainingColumn(), disable=not rank0,
+                  name="training") as prog:
         tasks: dict[str, int] = {}
 
         def tick(name: str, done: int, total: int, m: dict[str, float]) -> None:
@@ -115,7 +111,7 @@ def predict(
 ) -> None:
     """Estimate poses with per-axis uncertainty: detections, crops, primitives, keypoints,
     Algorithm 1, PnP (and ICP)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
     from evaluation.bop import uncertainty_path
 
@@ -123,7 +119,8 @@ def predict(
 
     if detections not in ("segnet", "gt"):
         raise typer.BadParameter("--detections must be segnet or gt")
-    with Progress(TextColumn("[bold]images"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn()) as prog:
+    with progress(TextColumn("[bold]images"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  name="images") as prog:
         task = prog.add_task("", total=None)
         s = run_predict(data, split, weights, out, detections, sigma_o, icp, sigma_icp, device, parse_ids(objects),
                         progress=lambda d, t: prog.update(task, completed=d, total=t))

@@ -47,6 +47,7 @@ from evaluation.bop import (
     write_uncertainty,
 )
 from evaluation.geometry.primitive import select_keypoints, solve_pnp
+from prima6d_common.tmpfiles import clean_stale
 
 from .crop import crop_box, crop_image, to_image
 from .icp import IcpResult, ModelSurface, align_centroids, backproject, icp
@@ -236,6 +237,7 @@ def predict(dataset: str | Path, split: str, run: str | Path, out: str | Path, d
     (images, detections, estimates, refined, crops per second of the networks).
     """
     dataset, out = Path(dataset), Path(out)
+    clean_stale(out.parent)  # temporaries of a killed earlier run
     if detections not in ("gt", "segnet"):
         raise ValueError(f"--detections must be gt or segnet, got {detections!r}")
     dev = resolve_device(device)

@@ -32,6 +32,7 @@ from torch.utils.data import DataLoader, DistributedSampler
 
 from evaluation.bop import FormatError, atomic_path, write_json
 from evaluation.bop.atomic import write_text
+from prima6d_common.tmpfiles import clean_stale
 
 from . import losses as L
 from .config import ModelConfig
@@ -330,6 +331,8 @@ def train(dataset: str | Path, split: str, obj_ids: list[int], cfg: ModelConfig,
     segmentation network. Returns the run's metadata (``run.json``)."""
     dataset, run = Path(dataset), Path(run)
     rank, _, local = _dist()
+    if rank == 0:
+        clean_stale(run, recursive=True)  # temporaries of a killed earlier run
     dev = resolve_device(device, local)
     meta = init_run(run, dataset, split, obj_ids, cfg, resume) if rank == 0 else None
     _barrier()

@@ -33,6 +33,7 @@ from pathlib import Path
 
 from evaluation.bop import atomic_path
 from evaluation.bop.atomic import write_text
+from prima6d_common.tmpfiles import clean_stale
 
 from .config import DemoConfig
 
@@ -193,6 +194,7 @@ def run(cfg: DemoConfig, out: str | Path, log: Callable[[str], None] = print,
     Raises StageError when a stage fails (the stages before it stay recorded as done).
     """
     out = Path(out)
+    clean_stale(out, recursive=True)  # temporaries of a killed earlier run
     stages = plan(cfg, out)
     unknown = sorted(set(only or ()) - {st.name for st in stages})
     if unknown:

@@ -14,6 +14,7 @@ from typing import Annotated
 import typer
 
 from prima6d_common.cli import run
+from prima6d_common.progress import progress
 
 from .config import ConfigError
 
@@ -73,7 +74,7 @@ def refine(
 ) -> None:
     """Refine single-view object poses over robot scan sequences with a factor graph."""
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
     from .config import load_config
     from .refine import refine_dataset
@@ -86,8 +87,8 @@ def refine(
     if camera_noise is not None:
         overrides |= parse_camera_noise(camera_noise)
     cfg = load_config(config, **overrides)
-    with Progress(TextColumn("[bold]frames"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  disable=quiet) as prog:
+    with progress(TextColumn("[bold]frames"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  disable=quiet, name="frames") as prog:
         task = prog.add_task("refine", total=None)
         rep = refine_dataset(data, split, results, out, cfg, uncertainty=uncertainty,
                              progress=lambda done, total: prog.update(task, completed=done, total=total))

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from evaluation import bop
+from prima6d_common.tmpfiles import clean_stale
 from slam import kinematics as kin
 
 from .association import world_pose
@@ -188,6 +189,7 @@ def refine_dataset(data: str | Path, split: str, results: str | Path, out: str |
         progress: called with (frames done, frames in total).
     """
     data, results, out = Path(data), Path(results), Path(out)
+    clean_stale(out.parent)  # temporaries of a killed earlier run
     bop.parse_results_name(out)
     if out.resolve() == results.resolve():
         raise bop.FormatError(out, "file name", "the refined results would overwrite the input results")

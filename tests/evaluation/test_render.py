@@ -10,6 +10,7 @@ reference, ``reference_draw``).
 
 from __future__ import annotations
 
+import sys
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -415,6 +416,24 @@ def test_cpu_back_face_culling_changes_no_pixel(ape):
         assert (ref > 0).sum() > 50
         assert np.array_equal(r.render_depth(1, R, t, K), ref)
         assert np.array_equal(r.render_depth(2, R, t, K), ref)
+
+
+def test_cpu_without_pymeshlab_culls_nothing_and_renders_the_same(ape, monkeypatch):
+    """The base install has no pymeshlab, so no self-intersection test: no face is culled,
+    and the images are those of the culled mesh."""
+    r = CpuRenderer(160, 120)
+    r.add_model(1, ape.vertices, ape.faces)
+    assert r._meshes[1].cull is not None and r._meshes[1].cull[:, :3].any(1).all()
+    monkeypatch.setitem(sys.modules, "pymeshlab", None)  # import pymeshlab raises ImportError
+    r.add_model(2, ape.vertices, ape.faces)
+    cull = r._meshes[2].cull
+    assert cull is None or not cull[:, :3].any()
+    K = np.array([[150.0, 0, 81.3], [0, 140, 58.6], [0, 0, 1]])
+    rng = np.random.default_rng(9)
+    for z in (150, 300, 800):
+        R, t = rot(rng.normal(size=3), rng.uniform(0, 360)), np.array([*rng.normal(0, 15, 2), z])
+        ref = r.render_depth(1, R, t, K)
+        assert (ref > 0).sum() > 50 and np.array_equal(r.render_depth(2, R, t, K), ref)
 
 
 def test_cpu_rewinding_finds_the_flips_of_trimesh_fix_winding():
