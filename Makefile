@@ -20,19 +20,23 @@ system-deps:
 	  DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q --no-install-recommends $(APT_PACKAGES); \
 	fi
 
-# Exactly the locked versions and nothing else (--no-deps: a package the lock lacks is an
-# error in `pip check`, not a silent download); torch==2.13.0+cpu is the CPU build on this
-# machine's disk. Then this project, editable, built with the locked setuptools.
+# Exactly the locked versions and nothing else: --no-deps (a package the lock lacks is an
+# error in `pip check`, not a silent download), then pip-sync removes what an older lock
+# had; torch==2.13.0+cpu is the CPU build on this machine's disk. Then this project,
+# editable, built with the locked setuptools.
 $(STAMP): $(LOCK) pyproject.toml | system-deps
 	test -x $(PY) || python3.11 -m venv $(VENV)
 	$(PY) -m pip install -q --no-deps -r $(LOCK)
+	$(VENV)/bin/pip-sync -q $(LOCK)
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
 	$(PY) -m pip check
 	touch $(STAMP)
 
 # Re-resolve the lock from pyproject.toml's ranges (newest versions that fit), on purpose:
-# review the diff, run `make test`, commit both.
-lock: setup
+# review the diff, run `make test` (it reinstalls from the new lock), commit both.
+lock: | system-deps
+	test -x $(PY) || python3.11 -m venv $(VENV)
+	$(PY) -m pip install -q "pip-tools==$$(sed -n 's/^pip-tools==//p' $(LOCK))"
 	$(VENV)/bin/pip-compile -q --upgrade --allow-unsafe --strip-extras --no-emit-index-url \
 	  --no-emit-find-links $(addprefix --extra ,$(LOCK_EXTRAS)) --output-file $(LOCK) pyproject.toml
 

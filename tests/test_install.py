@@ -42,6 +42,8 @@ def _freeze(python: Path | str) -> dict[str, str]:
                        capture_output=True, text=True, check=True)
     out = {}
     for line in r.stdout.splitlines():
+        if line.startswith("prima6d @ "):  # this project, installed from a folder
+            continue
         m = _PIN.match(line)
         assert m, f"unpinned entry in pip freeze: {line!r}"
         out[canonicalize_name(m.group(1))] = m.group(2)
@@ -93,7 +95,6 @@ def test_base_install_is_evaluation_alone(tmp_path, lmo_dev):
     assert r.returncode == 0, r.stderr[-3000:]
 
     installed = _freeze(py)
-    installed.pop("prima6d", None)
     assert all(pins.get(k) == v for k, v in installed.items()), \
         {k: (v, pins.get(k)) for k, v in installed.items() if pins.get(k) != v}
     for heavy in ("torch", "mitsuba", "drjit", "gtsam", "pymeshlab", "pyopengl", "manifold3d", "albumentations"):
