@@ -29,6 +29,10 @@ def test_evaluation_imports_no_other_project_package():
     assert _imports("evaluation") == set()
 
 
+def test_common_plumbing_imports_no_project_package():
+    assert _imports("prima6d_common") == set()  # the bottom layer, below evaluation
+
+
 def test_no_import_cycles_between_packages():
     graph = {p: _imports(p) for p in PACKAGES}
 

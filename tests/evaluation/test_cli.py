@@ -1,4 +1,4 @@
-"""``evaluate check`` as a user runs it."""
+"""``evaluate`` and ``evaluate check`` as a user runs them."""
 
 from __future__ import annotations
 
@@ -39,3 +39,22 @@ def test_check_unknown_object_id_and_bad_rotation(tmp_path, lmo_dev):
     r = _check("--results", str(res))
     assert r.returncode == 2 and "field 'line 2.R': not a rotation matrix" in r.stderr
     assert r.stderr.count("\n") == 1
+
+
+def test_evaluate_cleans_a_killed_runs_temporaries_and_logs_progress(tmp_path, lmo_dev):
+    from evaluation.gt_results import gt_estimates
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    out = tmp_path / "e"
+    (out / "errors").mkdir(parents=True)
+    stale = [out / f".scores.tmp{dead.pid}.json", out / "errors" / f".mspd_000002.tmp{dead.pid}.json"]
+    for p in stale:
+        p.write_text("{")
+    res = tmp_path / "gt_lmo-test.csv"
+    bop.write_results(res, gt_estimates(lmo_dev, "test"))
+    r = subprocess.run([str(BIN / "evaluate"), "--metric", "mspd", "--dataset", str(lmo_dev), "--results", str(res),
+                        "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert not any(p.exists() for p in stale)
+    assert "scenes 1/1 (100%)" in r.stdout  # stdout is a pipe: plain progress lines (one scene)

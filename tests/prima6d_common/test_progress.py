@@ -5,7 +5,6 @@ from __future__ import annotations
 import io
 
 from prima6d_common.progress import LogProgress, progress
-from tests.cli import run
 
 
 class Clock:
@@ -58,15 +57,3 @@ def test_progress_is_plain_lines_when_stdout_is_not_a_terminal():
     p = progress(name="x")
     assert isinstance(p, LogProgress)  # pytest captures stdout: not a terminal
     assert not isinstance(progress(name="x", disable=True), LogProgress)
-
-
-def test_a_command_piped_to_a_log_shows_progress_lines(lmo_dev, tmp_path):
-    from evaluation import bop
-    from evaluation.gt_results import gt_estimates
-
-    res = tmp_path / "gt_lmo-test.csv"
-    bop.write_results(res, gt_estimates(lmo_dev, "test"))
-    r = run("evaluate", "--metric", "mspd", "--dataset", lmo_dev, "--results", res, "--out", tmp_path / "e",
-            timeout=300)
-    assert r.returncode == 0, r.stderr
-    assert "scenes 1/1 (100%)" in r.stdout  # one scene in the LM-O sample
