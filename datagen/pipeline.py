@@ -173,7 +173,7 @@ def write_dataset_files(out: Path, models_dir: Path, models_eval_dir: Path | Non
 
 
 def write_targets(out: Path, split: str, visib_min: float = 0.1) -> int:
-    """``test_targets_bop19.json`` from the written scenes (objects with visib_fract >=
+    """The targets file (``bop.targets_path``: ``test_targets_bop19.json``) from the written scenes (objects with visib_fract >=
     visib_min, inst_count = their number per image), for test splits."""
     targets = []
     for s in sorted(complete_scenes(out / split)):
@@ -186,7 +186,7 @@ def write_targets(out: Path, split: str, visib_min: float = 0.1) -> int:
                 if gi.visib_fract >= visib_min:
                     counts[g.obj_id] = counts.get(g.obj_id, 0) + 1
             targets += [bop.Target(s, im_id, o, n) for o, n in counts.items()]
-    bop.write_targets(out / "test_targets_bop19.json", targets)
+    bop.write_targets(bop.targets_path(out, split), targets)
     return len(targets)
 
 

@@ -386,7 +386,7 @@ def evaluate(dataset: str | Path, results: str | Path | list[bop.Estimate], spli
     cfg = Config(metrics=tuple(metrics), symmetric=symmetric)
     models_dir = bop.models_dir(dataset, eval_models=True)
     infos = bop.read_models_info(models_dir / "models_info.json")
-    tfile = Path(targets_file) if targets_file else dataset / "test_targets_bop19.json"
+    tfile = Path(targets_file) if targets_file else bop.targets_path(dataset, split)
     targets = bop.read_targets(tfile)
     warnings: list[str] = []
     for i, e in enumerate(ests):

@@ -39,7 +39,7 @@ def main_cmd(
     results: Annotated[Path | None, typer.Option("--results", help="BOP19 results (.csv or .json).")] = None,
     out: Annotated[Path | None, typer.Option("--out", help="Output folder: scores.json and error caches.")] = None,
     targets: Annotated[Path | None, typer.Option("--targets", help="Targets file (default: "
-                                                 "DATASET/test_targets_bop19.json).")] = None,
+                                                 "DATASET/SPLITTYPE_targets_bop19.json, bop.targets_path).")] = None,
     workers: Annotated[int, typer.Option("--workers", help="Processes over scenes (0 = all cores).")] = 1,
     scheduler: Annotated[str | None, typer.Option("--scheduler", help="Dask scheduler, tcp://HOST:PORT.")] = None,
     symmetric: Annotated[str, typer.Option("--symmetric", help="Objects scored with ADD-S in ADD(-S): bop "

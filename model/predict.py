@@ -38,6 +38,7 @@ from evaluation.bop import (
     read_rgb,
     read_scene_camera,
     read_scene_gt,
+    targets_path,
     read_scene_gt_info,
     read_targets,
     scene_dir,
@@ -217,7 +218,7 @@ def estimate(pred: Prediction, pn: PoseNet, K: np.ndarray, sigma_o: float, depth
 
 
 def _targets(dataset: Path, split: str) -> dict[tuple[int, int], dict[int, int]] | None:
-    path = dataset / f"{split.split('_')[0]}_targets_bop19.json"
+    path = targets_path(dataset, split)
     if not path.is_file():
         return None
     out: dict[tuple[int, int], dict[int, int]] = {}

@@ -31,6 +31,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from evaluation import bop
 from evaluation.bop import atomic_path
 from evaluation.bop.atomic import write_text
 from prima6d_common.tmpfiles import clean_stale
@@ -96,7 +97,7 @@ def plan(cfg: DemoConfig, out: Path) -> list[Stage]:
               (console_script("datagen"), "scan", "--objects", "builtin", *ids, "--out", str(data), "--split", "test",
                "--scenes", str(sc.scenes), "--frames", str(sc.frames), "--config", str(sc.datagen), *size,
                "--seed", str(sc.seed), "--resume"),
-              (data / "test", data / "test_targets_bop19.json")),
+              (data / "test", bop.targets_path(data, "test"))),
         Stage("train", "pose networks (model train)",
               (console_script("model"), "train", "--data", str(data), "--split", "train_pbr", "--out", str(run),
                "--objects", ",".join(map(str, cfg.objects)), "--config", str(m.config),
@@ -308,8 +309,6 @@ def sample_figure(data: Path, out_png: Path, split: str = "test", scene_id: int 
     """
     import numpy as np
     from PIL import Image
-
-    from evaluation import bop
 
     scene_id = bop.list_scenes(data, split)[0] if scene_id is None else scene_id
     sdir = bop.scene_dir(data, split, scene_id)

@@ -21,7 +21,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from .forms import ObjectForm, snap_rotation
-from .types import Detection
+from .types import PoseMeasurement
 
 _BIG = 1e18
 
@@ -85,12 +85,12 @@ def world_pose(T_wc: np.ndarray, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarr
     return T_wc[:3, :3] @ R, T_wc[:3, :3] @ t + T_wc[:3, 3]
 
 
-def _new_landmark(index: int, det: Detection, form: ObjectForm, R_w: np.ndarray, t_w: np.ndarray) -> Landmark:
+def _new_landmark(index: int, det: PoseMeasurement, form: ObjectForm, R_w: np.ndarray, t_w: np.ndarray) -> Landmark:
     return Landmark(index=index, obj_id=det.obj_id, form=form, centre_sum=np.zeros(3), axis_sum=np.zeros(3),
                     R_ref=R_w, t_ref=t_w)
 
 
-def _add(lm: Landmark, frame: int, det: Detection, T_wc: np.ndarray, new: bool) -> Observation:
+def _add(lm: Landmark, frame: int, det: PoseMeasurement, T_wc: np.ndarray, new: bool) -> Observation:
     """Canonicalize ``det`` against ``lm``, update the running means, return the observation."""
     R, t = det.R, det.t
     R_w, t_w = world_pose(T_wc, R, t)
@@ -109,7 +109,7 @@ def _add(lm: Landmark, frame: int, det: Detection, T_wc: np.ndarray, new: bool) 
                        score=det.score, row=det.row, new=new)
 
 
-def associate(landmarks: list[Landmark], frame: int, T_wc: np.ndarray, detections: list[Detection],
+def associate(landmarks: list[Landmark], frame: int, T_wc: np.ndarray, detections: list[PoseMeasurement],
               forms: dict[int, ObjectForm], gate: float) -> tuple[list[Observation], int]:
     """Assign one frame's detections to landmarks (appending new ones to ``landmarks``).
 

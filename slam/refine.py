@@ -44,7 +44,7 @@ from .solve import (
     refine_sequence,
     resolve_forms,
 )
-from .types import Detection, Frame, inv_T, make_T, orthonormalize
+from .types import Frame, PoseMeasurement, inv_T, make_T, orthonormalize
 
 
 @dataclass
@@ -128,7 +128,7 @@ def load_frames(data: Path, split: str, results: Path, ests: list[bop.Estimate],
             for i in rows[s].get(im, []):
                 e = ests[i]
                 u = uncs[i] if uncs is not None else None
-                dets.append(Detection(obj_id=e.obj_id, R=orthonormalize(e.R), t=e.t, score=e.score,
+                dets.append(PoseMeasurement(obj_id=e.obj_id, R=orthonormalize(e.R), t=e.t, score=e.score,
                                       sigma_norm=u.sigma_valid_norm if u else cfg.objects.default_sigma_norm,
                                       valid_axes=u.valid_axes if u else None, row=i))
                 t_img = e.time

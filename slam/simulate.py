@@ -30,7 +30,7 @@ from slam import kinematics as kin
 
 from .config import SlamConfig
 from .graph import camera_covariance
-from .types import Detection, Frame, inv_T, make_T
+from .types import Frame, PoseMeasurement, inv_T, make_T
 
 #: Intrinsics of synthetic scenes (640 x 480).
 K_DEFAULT = np.array([[572.4, 0.0, 320.0], [0.0, 573.6, 240.0], [0.0, 0.0, 1.0]])
@@ -198,7 +198,7 @@ def random_symmetry(rng: np.random.Generator, info: bop.ModelInfo) -> np.ndarray
 
 
 def noisy_detection(rng: np.random.Generator, T_cm: np.ndarray, info: bop.ModelInfo, obj_id: int,
-                    sim: SimConfig, outlier: bool) -> Detection:
+                    sim: SimConfig, outlier: bool) -> PoseMeasurement:
     """A simulated single-view estimate of the true model-to-camera pose ``T_cm``."""
     s = float(rng.uniform(*sim.sigma_norm))
     if info.is_symmetric and rng.uniform() < sim.flip_rate:
@@ -214,13 +214,13 @@ def noisy_detection(rng: np.random.Generator, T_cm: np.ndarray, info: bop.ModelI
         t = t + d / np.linalg.norm(d) * sim.outlier_mm
     # uncertainty pattern: symmetric objects have only the z primitive valid
     valid = np.array([not info.is_symmetric, not info.is_symmetric, True])
-    return Detection(obj_id=obj_id, R=R, t=t, score=float(rng.uniform(0.5, 1.0)), sigma_norm=s,
+    return PoseMeasurement(obj_id=obj_id, R=R, t=t, score=float(rng.uniform(0.5, 1.0)), sigma_norm=s,
                      valid_axes=valid, row=-1)
 
 
 def _detections(rng: np.random.Generator, T_wc_true: np.ndarray, T_wm: np.ndarray, obj_ids: np.ndarray,
                 infos: dict[int, bop.ModelInfo], sim: SimConfig
-                ) -> tuple[list[list[Detection]], list[list[int]], list[list[bool]]]:
+                ) -> tuple[list[list[PoseMeasurement]], list[list[int]], list[list[bool]]]:
     dets, truth, outl = [], [], []
     row = 0
     for T_wc in T_wc_true:
@@ -240,7 +240,7 @@ def _detections(rng: np.random.Generator, T_wc_true: np.ndarray, T_wm: np.ndarra
     return dets, truth, outl
 
 
-def _frames(T_wc_meas: np.ndarray, covs: list[np.ndarray], dets: list[list[Detection]], im_ids: list[int]
+def _frames(T_wc_meas: np.ndarray, covs: list[np.ndarray], dets: list[list[PoseMeasurement]], im_ids: list[int]
             ) -> list[Frame]:
     return [Frame(im_id=im, T_wc=T, cov=c, detections=tuple(d)) for im, T, c, d in zip(im_ids, T_wc_meas, covs, dets)]
 
@@ -318,7 +318,7 @@ def scene_from_dataset(rng: np.random.Generator, scene: str | Path, infos: dict[
 
 
 # --------------------------------------------------------------------------- files
-def _keypoints(det: Detection, model_kp: np.ndarray, K: np.ndarray) -> np.ndarray:
+def _keypoints(det: PoseMeasurement, model_kp: np.ndarray, K: np.ndarray) -> np.ndarray:
     """(3, 14, 2) px: the primitive keypoints ``model_kp`` (3, 14, 3) mm at the detection's pose."""
     p = model_kp @ det.R.T + det.t
     uv = p @ K.T
@@ -378,7 +378,7 @@ def write_simulation(out: str | Path, scenes: list[SimScene], infos: dict[int, b
             bop.write_scene_robot(sdir / "scene_robot.json", bop.RobotScene(
                 robot=kin.ROBOT_NAME, R_c2f=sc.T_flange_cam[:3, :3], t_c2f=sc.T_flange_cam[:3, 3], frames=frames))
     if split.startswith("test"):
-        bop.write_targets(out / "test_targets_bop19.json", targets)
+        bop.write_targets(bop.targets_path(out, split), targets)
     res = out / bop.results_name(method, dataset, split)
     bop.write_results(res, ests)
     bop.write_uncertainty(bop.uncertainty_path(res), res.name, uncs)
@@ -387,7 +387,7 @@ def write_simulation(out: str | Path, scenes: list[SimScene], infos: dict[int, b
 
 # --------------------------------------------------------------------------- ground truth
 def row_truth(scene: SimScene) -> dict[int, int]:
-    """Detection row -> index of the true instance it observes."""
+    """PoseMeasurement row -> index of the true instance it observes."""
     return {d.row: j for f, tr in zip(scene.frames, scene.truth) for d, j in zip(f.detections, tr)}
 
 

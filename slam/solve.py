@@ -32,7 +32,7 @@ from . import graph as G
 from .association import Landmark, Observation, associate
 from .config import SlamConfig
 from .forms import ObjectForm, form_from_uncertainty, object_form
-from .types import Detection, Frame, inv_T, make_T
+from .types import Frame, PoseMeasurement, inv_T, make_T
 
 
 @dataclass(frozen=True)
@@ -115,7 +115,7 @@ def observations_by_landmark(observations: list[list[Observation]]) -> dict[int,
     return out
 
 
-def _keep(d: Detection, cfg: SlamConfig) -> bool:
+def _keep(d: PoseMeasurement, cfg: SlamConfig) -> bool:
     if d.score < cfg.objects.min_score:
         return False
     return not (cfg.objects.drop_no_valid_axis and not np.isfinite(d.sigma_norm))

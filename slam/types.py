@@ -16,7 +16,7 @@ from .kinematics import _inv_T
 
 
 @dataclass(frozen=True)
-class Detection:
+class PoseMeasurement:
     """One single-view pose estimate.
 
     obj_id: object id. R: (3, 3), t: (3,) mm, model to camera. score: detection score.
@@ -46,7 +46,7 @@ class Frame:
     im_id: int
     T_wc: np.ndarray
     cov: np.ndarray
-    detections: tuple[Detection, ...] = field(default_factory=tuple)
+    detections: tuple[PoseMeasurement, ...] = field(default_factory=tuple)
     time: float = -1.0
 
 

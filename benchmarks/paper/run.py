@@ -71,7 +71,7 @@ def per_object_calibration(data: Path, ests: list[bop.Estimate], unc: list[bop.U
     """Fig. 7 and Fig. 8 per object: evaluation.calibration.analyze on that object's estimates
     (``ests`` and their sidecar records ``unc``)."""
     res = {}
-    targets = bop.read_targets(data / "test_targets_bop19.json")
+    targets = bop.read_targets(bop.targets_path(data, "test"))
     for o in obj_ids:
         idx = [i for i, e in enumerate(ests) if e.obj_id == o]
         if not idx:

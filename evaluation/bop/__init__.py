@@ -69,7 +69,7 @@ from .scene import (
     write_scene_gt_info,
     write_scene_robot,
 )
-from .targets import Target, read_targets, write_targets
+from .targets import Target, read_targets, targets_path, write_targets
 from .validate import ROTATION_TOL, FormatError
 
 __all__ = [name for name in dir() if not name.startswith("_")]

@@ -9,6 +9,13 @@ from .atomic import write_json
 from .validate import FormatError, as_int, load_json, require
 
 
+def targets_path(dataset: str | Path, split: str = "test", protocol: str = "bop19") -> Path:
+    """The targets file of a split, by BOP's rule: ``DATASET/{SPLIT_TYPE}_targets_{PROTOCOL}.json``
+    where SPLIT_TYPE is the split name up to its first underscore (``test_primesense`` of
+    T-LESS -> ``test_targets_bop19.json``)."""
+    return Path(dataset) / f"{split.split('_')[0]}_targets_{protocol}.json"
+
+
 @dataclass(frozen=True)
 class Target:
     """Estimate the poses of ``inst_count`` instances of ``obj_id`` in one image."""

@@ -21,7 +21,7 @@ from slam.association import associate
 from slam.config import load_config
 from slam.forms import ObjectForm
 from slam.solve import refine_sequence, resolve_forms
-from slam.types import Detection, Frame, inv_T, make_T
+from slam.types import Frame, PoseMeasurement, inv_T, make_T
 
 INFOS = S.synthetic_infos()  # 1 continuous z, 2 continuous + flip, 3 C4, 4 D2, 5 and 6 asymmetric
 TARGET = np.array([550.0, 0.0, 0.0])
@@ -37,15 +37,15 @@ def _cameras(n: int, rng: np.random.Generator, radius: float = 450.0) -> np.ndar
     return np.array(out)
 
 
-def _frames(T_wc: np.ndarray, dets: list[list[Detection]], cfg) -> list[Frame]:
+def _frames(T_wc: np.ndarray, dets: list[list[PoseMeasurement]], cfg) -> list[Frame]:
     cov = G.camera_covariance(cfg, mode="fixed")
     return [Frame(im_id=i, T_wc=T, cov=cov, detections=tuple(d)) for i, (T, d) in enumerate(zip(T_wc, dets))]
 
 
-def _observe(T_wc: np.ndarray, T_wm: np.ndarray, obj_id: int, noise: np.ndarray | None = None) -> Detection:
+def _observe(T_wc: np.ndarray, T_wm: np.ndarray, obj_id: int, noise: np.ndarray | None = None) -> PoseMeasurement:
     """The detection of a model at T_wm (4, 4) from camera T_wc, with T_cm @ noise."""
     T = inv_T(T_wc) @ T_wm @ (np.eye(4) if noise is None else noise)
-    return Detection(obj_id=obj_id, R=T[:3, :3], t=T[:3, 3])
+    return PoseMeasurement(obj_id=obj_id, R=T[:3, :3], t=T[:3, 3])
 
 
 def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:

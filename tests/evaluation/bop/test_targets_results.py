@@ -118,3 +118,12 @@ def test_uncertainty_sidecar_round_trip_and_consistency(tmp_path):
         bop.read_uncertainty(side, ests[1:] + ests[:1])
     with pytest.raises(FormatError, match="4 rows for 5 estimates"):
         bop.read_uncertainty(side, ests + ests[:1])
+
+
+def test_targets_path_follows_the_bop_rule(tmp_path):
+    # BOP: DATASET/{split type}_targets_{protocol}.json, the split type being the split
+    # name before its first underscore (T-LESS's test_primesense is a test split)
+    assert bop.targets_path(tmp_path, "test") == tmp_path / "test_targets_bop19.json"
+    assert bop.targets_path(tmp_path, "test_primesense") == tmp_path / "test_targets_bop19.json"
+    assert bop.targets_path(tmp_path, "val") == tmp_path / "val_targets_bop19.json"
+    assert bop.targets_path(tmp_path, "test", "bop24") == tmp_path / "test_targets_bop24.json"
