@@ -31,8 +31,9 @@ from typing import Annotated, Any, Literal
 import albumentations as A
 import cv2
 import numpy as np
-import yaml
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+
+from prima6d_common.config import ConfigError, load_yaml, validate
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 
@@ -196,50 +197,21 @@ class AugmentConfig(BaseModel):
     jpeg: JpegOp = JpegOp()
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """SafeLoader that refuses duplicate mapping keys (a silent override otherwise)."""
-
-
-def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
-    seen = set()
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=deep)
-        if key in seen:
-            raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}",
-                                                    key_node.start_mark)
-        seen.add(key)
-    return loader.construct_mapping(node, deep=deep)
-
-
-_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
-
-
 def parse_config(data: Any, source: str = "<config>") -> AugmentConfig:
-    """Validate a mapping (e.g. parsed YAML); raise a one-line ValueError naming source and field."""
+    """Validate a mapping (e.g. parsed YAML); raise a one-line ConfigError (a ValueError)
+    naming source and field."""
     if data is None:
         data = {}
     if not isinstance(data, dict):  # a config error like any other: ValueError, not TypeError
-        msg = f"{source}: expected a mapping of op names, got {type(data).__name__}"
-        raise ValueError(msg)  # noqa: TRY004
-    try:
-        return AugmentConfig.model_validate(data)
-    except ValidationError as e:
-        msgs = [f"field '{'.'.join(str(x) for x in err['loc'])}': "
-                f"{err['msg'].removeprefix('Value error, ')}" for err in e.errors()]
-        raise ValueError(f"{source}: " + "; ".join(" ".join(m.split()) for m in msgs)) from None
+        raise ConfigError(f"{source}: expected a mapping of op names, got {type(data).__name__}")
+    return validate(AugmentConfig, data, source)
 
 
 def load_config(path: str | Path) -> AugmentConfig:
-    """Read an augmentation YAML; an empty file is the identity. Raises a one-line ValueError."""
-    text = Path(path).read_text()
-    try:
-        data = yaml.load(text, Loader=_UniqueKeyLoader)  # a SafeLoader subclass
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(e, "problem", None) or str(e)
-        raise ValueError(f"{path}: invalid YAML{where}: {' '.join(str(problem).split())}") from None
-    return parse_config(data, str(path))
+    """Read an augmentation YAML with the project's strict loader (duplicate keys and
+    unknown fields are errors); an empty file is the identity. Raises a one-line
+    ConfigError (a ValueError) naming the file and the field."""
+    return load_yaml(AugmentConfig, path)
 
 
 # --------------------------------------------------------------------------- numpy ops

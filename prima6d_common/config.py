@@ -1,8 +1,9 @@
 """YAML configs validated by pydantic, shared by every package of the project.
 
 A config is a tree of :class:`StrictConfig` sections (unknown keys are errors, values are
-frozen). :func:`load_yaml` reads a file, applies dotted command-line overrides and fails
-with one line naming the file and the field.
+frozen). :func:`load_yaml` reads a file (duplicate keys are errors, not silent
+overrides), applies dotted command-line overrides and fails with one line naming the
+file and the field.
 """
 
 from __future__ import annotations
@@ -31,22 +32,61 @@ class StrictConfig(BaseModel):
 M = TypeVar("M", bound=BaseModel)
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that refuses duplicate mapping keys (a silent override otherwise)."""
+
+
+def _construct_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
+    seen = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", key_node.start_mark)
+        seen.add(key)
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def read_yaml(path: str | Path) -> dict:
+    """The top-level mapping of a YAML file ({} when empty). Errors: ConfigError naming the
+    file (and the line and column of a syntax error or a duplicate key)."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: config file not found") from None
+    try:
+        data = yaml.load(text, Loader=_UniqueKeyLoader)  # a SafeLoader subclass
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(e, "problem", None) or str(e)
+        raise ConfigError(f"{p}: malformed YAML{where}: {' '.join(str(problem).split())}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{p}: expected a mapping at the top level, got {type(data).__name__}")
+    return data
+
+
+def validate(cls: type[M], data: dict, where: str) -> M:
+    """``cls.model_validate(data)``; every error in one line: ``WHERE: field 'a.b': message; ...``."""
+    try:
+        return cls.model_validate(data)
+    except ValidationError as e:
+        msgs = [f"field '{'.'.join(str(x) for x in err['loc']) or 'config'}': "
+                f"{' '.join(err['msg'].removeprefix('Value error, ').split())}" for err in e.errors()]
+        raise ConfigError(f"{where}: " + "; ".join(msgs)) from None
+
+
 def load_yaml(cls: type[M], path: str | Path | None, **overrides: object) -> M:
     """Read a YAML file (None = defaults) into the pydantic model ``cls``, after applying
     dotted overrides (``{"train.epochs": 3}``; None values are skipped).
     Errors: ConfigError naming the file and the field."""
-    data: dict = {}
+    data: dict = read_yaml(path) if path is not None else {}
     where = str(path) if path else "config"
-    if path is not None:
-        p = Path(path)
-        try:
-            data = yaml.safe_load(p.read_text()) or {}
-        except FileNotFoundError:
-            raise ConfigError(f"{p}: config file not found") from None
-        except yaml.YAMLError as e:
-            raise ConfigError(f"{p}: malformed YAML ({str(e).splitlines()[0]})") from None
-        if not isinstance(data, dict):
-            raise ConfigError(f"{p}: expected a mapping at the top level")
     for key, value in overrides.items():
         if value is None:
             continue
@@ -58,9 +98,4 @@ def load_yaml(cls: type[M], path: str | Path | None, **overrides: object) -> M:
                 raise ConfigError(f"{where}: field '{k}': expected a mapping")
             node = nxt
         node[parts[-1]] = value
-    try:
-        return cls.model_validate(data)
-    except ValidationError as e:
-        err = e.errors()[0]
-        field = ".".join(str(x) for x in err["loc"]) or "config"
-        raise ConfigError(f"{where}: field '{field}': {err['msg']}") from None
+    return validate(cls, data, where)

@@ -121,9 +121,9 @@ def test_invalid_config_names_file_and_field(tmp_path, text, field, words):
 
 
 @pytest.mark.parametrize("text, words", [
-    ("blur: {p: 0.5\n", "invalid YAML at line"),
+    ("blur: {p: 0.5\n", "malformed YAML at line"),
     ("blur: {p: 0.1}\nblur: {p: 0.2}\n", "duplicate key 'blur'"),
-    ("- blur\n", "expected a mapping"),
+    ("- blur\n", "expected a mapping at the top level, got list"),
 ])
 def test_malformed_yaml_is_one_line(tmp_path, text, words):
     path = _write(tmp_path, text)

@@ -1,0 +1,53 @@
+"""The shared strict YAML loader: one line naming the file, the field (and the line)."""
+
+from __future__ import annotations
+
+import pytest
+from pydantic import Field
+
+from prima6d_common.config import ConfigError, StrictConfig, load_yaml
+
+
+class Train(StrictConfig):
+    epochs: int = Field(10, ge=1)
+    lr: float = Field(1e-3, gt=0)
+
+
+class Cfg(StrictConfig):
+    train: Train = Train()
+    name: str = "x"
+
+
+def _load(tmp_path, text: str, **overrides):
+    p = tmp_path / "c.yaml"
+    p.write_text(text)
+    return p, lambda: load_yaml(Cfg, p, **overrides)
+
+
+def test_values_defaults_and_overrides(tmp_path):
+    p, load = _load(tmp_path, "train: {epochs: 3}\n", **{"train.lr": 0.5, "name": None})
+    c = load()
+    assert (c.train.epochs, c.train.lr, c.name) == (3, 0.5, "x")
+    assert load_yaml(Cfg, None) == Cfg()
+    assert load_yaml(Cfg, _load(tmp_path, "")[0]) == Cfg()  # an empty file: the defaults
+
+
+@pytest.mark.parametrize("text, message", [
+    ("train: {epochs: 0, lr: -1}\n", "c.yaml: field 'train.epochs': Input should be greater than or equal to 1; "
+                                     "field 'train.lr': Input should be greater than 0"),
+    ("train: {epochs: 3}\ntrain: {epochs: 4}\n", "c.yaml: malformed YAML at line 2, column 1: duplicate key 'train'"),
+    ("train: {epochs: 3\n", "c.yaml: malformed YAML at line 2, column 1:"),
+    ("- train\n", "c.yaml: expected a mapping at the top level, got list"),
+    ("trian: {}\n", "c.yaml: field 'trian': Extra inputs are not permitted"),
+])
+def test_errors_are_one_line_naming_file_and_field(tmp_path, text, message):
+    p, load = _load(tmp_path, text)
+    with pytest.raises(ConfigError) as e:
+        load()
+    msg = str(e.value)
+    assert "\n" not in msg and msg.startswith(str(p.parent)) and message in msg
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ConfigError, match="no.yaml: config file not found"):
+        load_yaml(Cfg, tmp_path / "no.yaml")
