@@ -27,7 +27,8 @@ import numpy as np
 
 from evaluation import bop, bop19
 from evaluation import errors as E
-from evaluation.geometry.symmetry import axis_angle_to_matrix, symmetry_transforms
+from evaluation.geometry.symmetry import symmetry_transforms
+from evaluation.geometry.transforms import axis_angle_to_matrix
 from evaluation.raster import CpuRenderer
 from evaluation.render import Renderer
 

@@ -25,13 +25,13 @@ import time
 import numpy as np
 
 from evaluation.errors import add, adds
+from evaluation.geometry.transforms import inv_T, make_T
 from slam import graph as G
 from slam import simulate as S
 from slam.association import associate
 from slam.config import load_config
 from slam.metrics import pose_errors
 from slam.solve import refine_sequence, resolve_forms
-from slam.types import inv_T, make_T
 
 
 def accuracy(scene: S.SimScene, res, infos, forms, pts) -> tuple[np.ndarray, np.ndarray, int]:

@@ -14,7 +14,7 @@ from functools import lru_cache
 import numpy as np
 import trimesh
 
-from evaluation.geometry.symmetry import axis_angle_to_matrix
+from evaluation.geometry.transforms import axis_angle_to_matrix
 
 from .config import DatagenConfig
 

@@ -7,6 +7,7 @@ from typing import Annotated
 
 import typer
 
+from evaluation.geometry.primitive import SIGMA_O
 from prima6d_common.cli import run
 from prima6d_common.config import ConfigError
 from prima6d_common.progress import progress
@@ -101,7 +102,7 @@ def predict(
     split: Annotated[str, typer.Option("--split")] = "test",
     detections: Annotated[str, typer.Option("--detections", help="segnet or gt (the visible masks of the "
                                             "ground truth).")] = "segnet",
-    sigma_o: Annotated[float, typer.Option("--sigma-o", min=0.0, help="An axis is valid when sigma < this.")] = 0.4,
+    sigma_o: Annotated[float, typer.Option("--sigma-o", min=0.0, help="An axis is valid when sigma < this.")] = SIGMA_O,
     icp: Annotated[bool, typer.Option("--icp", help="Refine with point-to-plane ICP on depth.")] = False,
     sigma_icp: Annotated[float, typer.Option("--sigma-icp", min=0.0, help="ICP only when "
                                              "||sigma_valid|| < this.")] = 0.4,

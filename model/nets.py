@@ -28,11 +28,12 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from evaluation.geometry.primitive import N_KEYPOINTS
+
 __all__ = [
     "IMAGENET_MEAN",
     "IMAGENET_STD",
     "N_AXES",
-    "N_KEYPOINTS",
     "BasicBlock",
     "Discriminator",
     "KeypointNet",
@@ -46,7 +47,6 @@ __all__ = [
 ]
 
 N_AXES = 3  # primitive images per crop: x, y, z
-N_KEYPOINTS = 14  # keypoints per axis image (DESIGN.md order)
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 _BLOCKS = {18: (2, 2, 2, 2), 34: (3, 4, 6, 3)}

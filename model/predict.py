@@ -38,16 +38,16 @@ from evaluation.bop import (
     read_rgb,
     read_scene_camera,
     read_scene_gt,
-    targets_path,
     read_scene_gt_info,
     read_targets,
     scene_dir,
     split_dir,
+    targets_path,
     uncertainty_path,
     write_results,
     write_uncertainty,
 )
-from evaluation.geometry.primitive import select_keypoints, solve_pnp
+from evaluation.geometry.primitive import SIGMA_O, select_keypoints, solve_pnp
 from prima6d_common.tmpfiles import clean_stale
 
 from .crop import crop_box, crop_image, to_image
@@ -228,7 +228,7 @@ def _targets(dataset: Path, split: str) -> dict[tuple[int, int], dict[int, int]]
 
 
 def predict(dataset: str | Path, split: str, run: str | Path, out: str | Path, detections: str = "gt",
-            sigma_o: float = 0.4, use_icp: bool = False, sigma_icp: float = 0.4, device: str = "auto",
+            sigma_o: float = SIGMA_O, use_icp: bool = False, sigma_icp: float = 0.4, device: str = "auto",
             obj_ids: list[int] | None = None, scene_ids: list[int] | None = None,
             progress: Callable[[int, int], None] | None = None) -> dict[str, float]:
     """Estimate the poses in a split and write ``out`` (BOP CSV) and its uncertainty sidecar.

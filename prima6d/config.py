@@ -12,6 +12,7 @@ from typing import Literal
 
 from pydantic import Field
 
+from evaluation.geometry.primitive import SIGMA_O
 from prima6d_common.config import ConfigError, StrictConfig, load_yaml
 
 __all__ = ["ConfigError", "DemoConfig", "load_config"]
@@ -42,7 +43,7 @@ class Model(StrictConfig):
     epochs: int | None = Field(None, ge=1)  # None = the model config's
     # gt: boxes of the GT visible masks (the segnet is not trained); segnet: train it and detect with it
     detections: Literal["gt", "segnet"] = "gt"
-    sigma_o: float = Field(0.4, ge=0)  # Algorithm 1: an axis is valid when sigma < sigma_o
+    sigma_o: float = Field(SIGMA_O, ge=0)  # Algorithm 1: an axis is valid when sigma < sigma_o
     sigma_icp: float = Field(0.4, ge=0)  # ICP only when ||sigma_valid|| < sigma_icp
 
 

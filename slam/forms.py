@@ -27,7 +27,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from evaluation.bop import ModelInfo
-from evaluation.geometry.symmetry import rotation_angle, symmetry_transforms
+from evaluation.geometry.symmetry import symmetry_transforms
+from evaluation.geometry.transforms import rotation_angle
 
 _PAR = 1e-6  # |cross| below which two unit axes are parallel
 

@@ -39,11 +39,11 @@ import time
 import gtsam
 import numpy as np
 
+from evaluation.geometry.transforms import make_T
 from slam import kinematics as kin
 
 from .association import Landmark, Observation, world_pose
 from .config import SlamConfig
-from .types import make_T
 
 B_KEY = gtsam.symbol("b", 0)
 

@@ -37,6 +37,8 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.spatial.transform import Rotation
 
+from evaluation.geometry.transforms import inv_T
+
 __all__ = [
     "N_JOINTS",
     "PANDA_DH",
@@ -111,18 +113,6 @@ def _rot_log(R: np.ndarray) -> np.ndarray:
     flat = R.reshape(-1, 3, 3)
     rv = Rotation.from_matrix(flat).as_rotvec()
     return rv.reshape(R.shape[:-2] + (3,))
-
-
-def _inv_T(T: np.ndarray) -> np.ndarray:
-    """Inverse of rigid transforms (..., 4, 4)."""
-    R = T[..., :3, :3]
-    t = T[..., :3, 3]
-    out = np.zeros_like(T)
-    Rt = np.swapaxes(R, -1, -2)
-    out[..., :3, :3] = Rt
-    out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, t)
-    out[..., 3, 3] = 1.0
-    return out
 
 
 def within_limits(q: np.ndarray, tol: float = 0.0) -> np.ndarray | bool:
@@ -295,7 +285,7 @@ def camera_pose_covariance(
     so ``Sigma_cam = Ad Sigma_flange Ad^T``. Same ordering and units as
     :func:`flange_pose_covariance` ([rotation rad; translation mm]). Shape (6, 6).
     """
-    Ad = adjoint(_inv_T(np.asarray(T_flange_cam, dtype=float)))
+    Ad = adjoint(inv_T(np.asarray(T_flange_cam, dtype=float)))
     S = Ad @ flange_pose_covariance(q, joint_sigma_rad) @ Ad.T
     return 0.5 * (S + S.T)
 

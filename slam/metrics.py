@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from evaluation.geometry.symmetry import rotation_angle
+from evaluation.geometry.transforms import rotation_angle
 
 from .forms import ObjectForm
 from .types import orthonormalize

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from evaluation import bop
+from evaluation.geometry.transforms import inv_T, make_T
 from prima6d_common.tmpfiles import clean_stale
 from slam import kinematics as kin
 
@@ -44,7 +45,7 @@ from .solve import (
     refine_sequence,
     resolve_forms,
 )
-from .types import Frame, PoseMeasurement, inv_T, make_T, orthonormalize
+from .types import Frame, PoseMeasurement, orthonormalize
 
 
 @dataclass

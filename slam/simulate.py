@@ -24,17 +24,16 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from evaluation import bop
-from evaluation.geometry.primitive import keypoints_3d
-from evaluation.geometry.symmetry import axis_angle_to_matrix
+from evaluation.geometry.primitive import SIGMA_O, keypoints_3d
+from evaluation.geometry.transforms import axis_angle_to_matrix, inv_T, make_T
 from slam import kinematics as kin
 
 from .config import SlamConfig
 from .graph import camera_covariance
-from .types import Frame, PoseMeasurement, inv_T, make_T
+from .types import Frame, PoseMeasurement
 
 #: Intrinsics of synthetic scenes (640 x 480).
 K_DEFAULT = np.array([[572.4, 0.0, 320.0], [0.0, 573.6, 240.0], [0.0, 0.0, 1.0]])
-SIGMA_O = 0.4  # PrimA6D++ validity threshold of a per-axis sigma
 
 
 @dataclass(frozen=True)

@@ -26,13 +26,13 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from evaluation.bop import ModelInfo
-from evaluation.geometry.symmetry import axis_angle_to_matrix
+from evaluation.geometry.transforms import axis_angle_to_matrix, inv_T, make_T
 
 from . import graph as G
 from .association import Landmark, Observation, associate
 from .config import SlamConfig
 from .forms import ObjectForm, form_from_uncertainty, object_form
-from .types import Frame, PoseMeasurement, inv_T, make_T
+from .types import Frame, PoseMeasurement
 
 
 @dataclass(frozen=True)

@@ -12,8 +12,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .kinematics import _inv_T
-
 
 @dataclass(frozen=True)
 class PoseMeasurement:
@@ -48,19 +46,6 @@ class Frame:
     cov: np.ndarray
     detections: tuple[PoseMeasurement, ...] = field(default_factory=tuple)
     time: float = -1.0
-
-
-def make_T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """(4, 4) rigid transform from R (3, 3) and t (3,)."""
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = t
-    return T
-
-
-def inv_T(T: np.ndarray) -> np.ndarray:
-    """Inverse of rigid transforms (..., 4, 4) (``kinematics._inv_T``: kinematics imports nothing of slam)."""
-    return _inv_T(np.asarray(T, float))
 
 
 def orthonormalize(R: np.ndarray) -> np.ndarray:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import manifold3d as m3
 import numpy as np
 
-from evaluation.geometry.symmetry import axis_angle_to_matrix
+from evaluation.geometry.transforms import axis_angle_to_matrix
 
 Manifold = m3.Manifold
 CrossSection = m3.CrossSection

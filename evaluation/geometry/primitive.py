@@ -25,7 +25,9 @@ import cv2
 import numpy as np
 
 CUBE, TIP = 15.0, 105.0  # u: cube half-size, bar end (= tip face)
-N_KEYPOINTS = 14
+N_KEYPOINTS = 14  # per axis image, in DESIGN.md's order
+#: PrimA6D++'s default validity threshold: an axis is valid when its sigma < SIGMA_O (paper: 0.4).
+SIGMA_O = 0.4
 N_SHARED = 9
 COLORS = np.array([[255, 0, 0], [0, 255, 0], [0, 0, 255]], np.uint8)  # x, y, z bars
 CUBE_COLOR = np.array([255, 255, 255], np.uint8)

@@ -17,19 +17,10 @@ import numpy as np
 
 from evaluation.bop.models import ModelInfo
 
+from .transforms import axis_angle_to_matrix, rotation_angle
+
 #: BOP's default for the BOP19 errors (MSSD, MSPD).
 MAX_SYM_DISC_STEP = 0.01
-
-
-def axis_angle_to_matrix(axis: np.ndarray, angles: np.ndarray) -> np.ndarray:
-    """Rotations about ``axis`` (3,) (normalized here) by ``angles`` (n,) rad -> (n, 3, 3)."""
-    a = np.asarray(axis, dtype=np.float64)
-    a = a / np.linalg.norm(a)
-    th = np.asarray(angles, dtype=np.float64).reshape(-1)
-    c, s = np.cos(th), np.sin(th)
-    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-    return (c[:, None, None] * np.eye(3) + s[:, None, None] * K
-            + (1.0 - c)[:, None, None] * np.outer(a, a))
 
 
 def symmetry_transforms(info: ModelInfo, max_sym_disc_step: float = MAX_SYM_DISC_STEP
@@ -54,12 +45,6 @@ def symmetry_transforms(info: ModelInfo, max_sym_disc_step: float = MAX_SYM_DISC
     R = np.einsum("cij,djk->dcik", Rc, Rd).reshape(-1, 3, 3)
     t = (np.einsum("cij,dj->dci", Rc, td) + tc[None]).reshape(-1, 3)
     return R, t
-
-
-def rotation_angle(R: np.ndarray) -> np.ndarray:
-    """Rotation angles (rad, in [0, pi]) of rotations (..., 3, 3)."""
-    tr = np.trace(R, axis1=-2, axis2=-1)
-    return np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))
 
 
 def symmetry_class(info: ModelInfo) -> str:

@@ -22,7 +22,8 @@ from scipy.spatial.distance import cdist
 from scipy.spatial.transform import Rotation
 
 from evaluation import bop
-from evaluation.geometry.symmetry import axis_angle_to_matrix, symmetry_transforms
+from evaluation.geometry.symmetry import symmetry_transforms
+from evaluation.geometry.transforms import axis_angle_to_matrix
 
 TOL_MM = 0.5
 

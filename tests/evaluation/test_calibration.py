@@ -15,7 +15,8 @@ import trimesh
 from evaluation import bop
 from evaluation import calibration as C
 from evaluation.bop import Estimate, GtPose, Target, Uncertainty
-from evaluation.geometry.symmetry import axis_angle_to_matrix, symmetry_transforms
+from evaluation.geometry.symmetry import symmetry_transforms
+from evaluation.geometry.transforms import axis_angle_to_matrix
 
 K = np.array([[500.0, 0, 320.0], [0, 500.0, 240.0], [0, 0, 1]])
 EXT = (100.0, 80.0, 60.0)

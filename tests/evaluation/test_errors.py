@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from evaluation import errors as E
-from evaluation.geometry.symmetry import axis_angle_to_matrix
+from evaluation.geometry.transforms import axis_angle_to_matrix
 
 A, B, C = 30.0, 20.0, 10.0  # box half-extents (mm)
 BOX = np.array([[x, y, z] for x in (-A, A) for y in (-B, B) for z in (-C, C)])

@@ -15,13 +15,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from evaluation.geometry.transforms import inv_T, make_T
 from slam import graph as G
 from slam import simulate as S
 from slam.association import associate
 from slam.config import load_config
 from slam.forms import ObjectForm
 from slam.solve import refine_sequence, resolve_forms
-from slam.types import Frame, PoseMeasurement, inv_T, make_T
+from slam.types import Frame, PoseMeasurement
 
 INFOS = S.synthetic_infos()  # 1 continuous z, 2 continuous + flip, 3 C4, 4 D2, 5 and 6 asymmetric
 TARGET = np.array([550.0, 0.0, 0.0])

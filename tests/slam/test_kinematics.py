@@ -390,15 +390,17 @@ def test_smooth_trajectory_distance_timing_and_errors():
     np.testing.assert_allclose(K.smooth_trajectory(W[:1], 5), np.repeat(W[:1], 5, axis=0))
 
 
-def test_module_imports_only_numpy_scipy():
+def test_module_imports_only_numpy_scipy_and_the_geometry_layer():
     import ast
     import inspect
 
     tree = ast.parse(inspect.getsource(K))
-    roots = set()
+    modules = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            roots.update(a.name.split(".")[0] for a in node.names)
+            modules.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module:
-            roots.add(node.module.split(".")[0])
-    assert roots <= {"__future__", "collections", "typing", "numpy", "scipy"}, roots
+            modules.add(node.module)
+    roots = {m.split(".")[0] for m in modules}
+    assert roots <= {"__future__", "collections", "typing", "numpy", "scipy", "evaluation"}, roots
+    assert {m for m in modules if m.startswith("evaluation")} == {"evaluation.geometry.transforms"}

@@ -7,9 +7,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from evaluation import bop
+from evaluation.geometry.transforms import inv_T
 from slam import kinematics as K
 from slam import simulate as S
-from slam.types import inv_T
 
 INFOS = S.synthetic_infos()
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from evaluation.geometry import primitive as P
-from evaluation.geometry.symmetry import axis_angle_to_matrix
+from evaluation.geometry.transforms import axis_angle_to_matrix
 
 K = np.array([[572.4, 0, 325.3], [0, 573.6, 242.0], [0, 0, 1]])
 

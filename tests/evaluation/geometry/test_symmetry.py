@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from evaluation.bop import ContinuousSymmetry, ModelInfo
-from evaluation.geometry.symmetry import axis_angle_to_matrix, symmetry_class, symmetry_transforms
+from evaluation.geometry.symmetry import symmetry_class, symmetry_transforms
+from evaluation.geometry.transforms import axis_angle_to_matrix
 
 
 def _info(disc=(), cont=()) -> ModelInfo:
@@ -72,3 +73,4 @@ def test_symmetry_class_names():
     assert symmetry_class(_info(disc=[half_z])) == "discrete 2-fold (2 poses)"
     cont = ContinuousSymmetry(axis=np.array([0.0, 0.0, 1.0]), offset=np.zeros(3))
     assert symmetry_class(_info(cont=[cont])) == "continuous"
+
