@@ -1,7 +1,7 @@
 """The install: the lock is the environment, and the base install is the metrics package alone.
 
 - The test environment (``make setup``) holds exactly the packages of requirements.lock,
-  at their versions, and the lock satisfies every range of pyproject.toml.
+  at their versions (``pip freeze``, which leaves out the installer's own pip and setuptools), and the lock satisfies every range of pyproject.toml.
 - A fresh virtual environment with the base install only (``pip install .`` at the locked
   versions) imports ``evaluation``, runs ``evaluate`` to score the ground truth of the
   real LM-O sample as 1.0, and has no torch, Mitsuba, gtsam, pymeshlab or OpenGL.
@@ -38,7 +38,7 @@ def _locked() -> dict[str, str]:
 
 
 def _freeze(python: Path | str) -> dict[str, str]:
-    r = subprocess.run([str(python), "-m", "pip", "freeze", "--all", "--exclude-editable"],
+    r = subprocess.run([str(python), "-m", "pip", "freeze", "--exclude-editable"],
                        capture_output=True, text=True, check=True)
     out = {}
     for line in r.stdout.splitlines():
@@ -89,9 +89,7 @@ def test_base_install_is_evaluation_alone(tmp_path, lmo_dev):
     py, bin_ = venv / "bin" / "python", venv / "bin"
     pins = _locked()
     pip = [str(py), "-m", "pip", "install", "-q", "--disable-pip-version-check"]
-    subprocess.run(pip + [f"pip=={pins['pip']}", f"setuptools=={pins['setuptools']}", f"wheel=={pins['wheel']}"],
-                   check=True)
-    r = subprocess.run(pip + ["--no-build-isolation", "-c", str(LOCK), str(src)], capture_output=True, text=True)
+    r = subprocess.run(pip + ["-c", str(LOCK), str(src)], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-3000:]
 
     installed = _freeze(py)
