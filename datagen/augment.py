@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
-from prima6d_common.config import ConfigError, load_yaml, validate
+from prima6d_common.config import load_yaml
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 
@@ -195,16 +195,6 @@ class AugmentConfig(BaseModel):
     gauss_noise: GaussNoiseOp = GaussNoiseOp()
     iso_noise: IsoNoiseOp = IsoNoiseOp()
     jpeg: JpegOp = JpegOp()
-
-
-def parse_config(data: Any, source: str = "<config>") -> AugmentConfig:
-    """Validate a mapping (e.g. parsed YAML); raise a one-line ConfigError (a ValueError)
-    naming source and field."""
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):  # a config error like any other: ValueError, not TypeError
-        raise ConfigError(f"{source}: expected a mapping of op names, got {type(data).__name__}")
-    return validate(AugmentConfig, data, source)
 
 
 def load_config(path: str | Path) -> AugmentConfig:

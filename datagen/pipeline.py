@@ -173,8 +173,8 @@ def write_dataset_files(out: Path, models_dir: Path, models_eval_dir: Path | Non
 
 
 def write_targets(out: Path, split: str, visib_min: float = 0.1) -> int:
-    """The targets file (``bop.targets_path``: ``test_targets_bop19.json``) from the written scenes (objects with visib_fract >=
-    visib_min, inst_count = their number per image), for test splits."""
+    """The split's targets file (``bop.targets_path``) from the written scenes: objects
+    with visib_fract >= visib_min, inst_count = their number per image."""
     targets = []
     for s in sorted(complete_scenes(out / split)):
         sdir = bop.scene_dir(out, split, s)

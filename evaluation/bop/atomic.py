@@ -21,7 +21,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(tmp_name(path.stem, path.suffix))  # cleaned if we die: prima6d_common.tmpfiles
+    tmp = path.with_name(tmp_name(path.stem, path.suffix))  # a dead run's: prima6d_common.tmpfiles.clean_stale
     try:
         yield tmp
         os.replace(tmp, path)
