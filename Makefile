@@ -7,9 +7,10 @@ APT_PACKAGES := libllvm19 libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libosmes
 STAMP := $(VENV)/.installed
 # The extras the lock covers: everything ([all] without the self-reference) and [dev].
 LOCK_EXTRAS := eval-extra dask datagen model slam dev
-# The installer and the lock tool, pinned here: pip and setuptools are not in the lock
-# (pip freeze does not list them), and pip-tools lives in its own venv (make lock only).
-PIP := pip==26.3.1
+# The installer and the lock tool, pinned here: pip and setuptools (which torch requires,
+# >= 77) are not in the lock, as pip freeze does not list them; pip-tools lives in its own
+# venv (make lock only).
+INSTALLER := pip==26.3.1 setuptools==84.2.1
 LOCK_VENV := .venv-lock
 LOCK_TOOLS := pip==26.3.1 pip-tools==7.7.0
 
@@ -32,7 +33,7 @@ system-deps:
 CANON := tr 'A-Z_.' 'a-z--' | sort
 $(STAMP): $(LOCK) pyproject.toml | system-deps
 	test -x $(PY) || python3.11 -m venv $(VENV)
-	$(PY) -m pip install -q $(PIP)
+	$(PY) -m pip install -q $(INSTALLER)
 	$(PY) -m pip install -q --no-deps -r $(LOCK)
 	comm -23 <($(PY) -m pip freeze --exclude-editable | sed 's/==.*//' | $(CANON)) \
 	  <(sed -n 's/^\([A-Za-z0-9._-]*\)==.*/\1/p' $(LOCK) | $(CANON)) | xargs -r $(PY) -m pip uninstall -y -q
