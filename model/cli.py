@@ -102,7 +102,9 @@ def predict(
     split: Annotated[str, typer.Option("--split")] = "test",
     detections: Annotated[str, typer.Option("--detections", help="segnet or gt (the visible masks of the "
                                             "ground truth).")] = "segnet",
-    sigma_o: Annotated[float, typer.Option("--sigma-o", min=0.0, help="An axis is valid when sigma < this.")] = SIGMA_O,
+    sigma_o: Annotated[float | None, typer.Option("--sigma-o", min=0.0, help="An axis is valid when sigma < this "
+                                                  f"(default: the threshold calibrated at training, else {SIGMA_O}).")
+                       ] = None,
     icp: Annotated[bool, typer.Option("--icp", help="Refine with point-to-plane ICP on depth.")] = False,
     sigma_icp: Annotated[float, typer.Option("--sigma-icp", min=0.0, help="ICP only when "
                                              "||sigma_valid|| < this.")] = 0.4,
@@ -125,9 +127,10 @@ def predict(
         task = prog.add_task("", total=None)
         s = run_predict(data, split, weights, out, detections, sigma_o, icp, sigma_icp, device, parse_ids(objects),
                         progress=lambda d, t: prog.update(task, completed=d, total=t))
+    used = ", ".join(f"{o}: {v:.3g}" for o, v in s["sigma_o"].items())
     typer.echo(f"{s['estimates']} estimates from {s['detections']} detections in {s['images']} images"
                + (f" ({s['refined']} refined by ICP)" if icp else "")
-               + f"; networks {s['crops_per_s']:.1f} crops/s; wrote {out} and {uncertainty_path(out)}")
+               + f"; sigma_o {used}; networks {s['crops_per_s']:.1f} crops/s; wrote {out} and {uncertainty_path(out)}")
 
 
 def main() -> None:

@@ -8,13 +8,40 @@ An invalid file fails with one line naming the file and the field.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field
 
-from datagen.config import Range
+from datagen.config import MaterialConfig, Range
 from prima6d_common.config import ConfigError, StrictConfig, load_yaml
 
-__all__ = ["ConfigError", "DataConfig", "ModelConfig", "NetConfig", "SegConfig", "TrainConfig", "load_config"]
+__all__ = ["ConfigError", "DataConfig", "ModelConfig", "NetConfig", "OnlineConfig", "SegConfig", "TrainConfig",
+           "load_config"]
+
+
+class OnlineConfig(StrictConfig):
+    """Crops rendered on the fly (``data.source: online | mix``, :mod:`model.online`).
+
+    Each render is one image of the camera below holding a grid of instances of the object,
+    each at its own random rotation and distance; every instance is then cropped as a
+    dataset instance is. Set the camera and distances to those of the images the network
+    will see (the defaults: ``configs/datagen/demo-train.yaml`` and ``datagen scan``).
+    """
+
+    width: int = Field(320, ge=32)  # px of the rendered image
+    height: int = Field(240, ge=32)
+    fx: float = Field(286.2, gt=0)  # px; fy = fx, principal point at the image centre
+    distance: Range = (350.0, 700.0)  # mm, depth (camera z) of the model origin
+    rotation: Literal["uniform", "stable"] = "uniform"  # uniform on SO(3), or stable poses seen from above
+    elevation: Range = (20.0, 85.0)  # deg, camera elevation over the resting object (rotation: stable)
+    lights: tuple[int, int] = (1, 3)  # directional lights per render
+    intensity: Range = (1.0, 5.0)  # W/m^2 per light (pyrender)
+    ambient: Range = (0.05, 0.4)  # ambient light, linear RGB
+    materials: MaterialConfig = MaterialConfig(metallic=(0.0, 0.4))
+    # Backgrounds, one picked per crop: "textures" (datagen's procedural room textures),
+    # "dataset" (random patches of the RGB images of the training split) or a folder of images.
+    backgrounds: list[str] = Field(["textures", "dataset"], min_length=1)
+    epoch_size: int = Field(3200, ge=1)  # crops per epoch (an epoch = one checkpoint)
 
 
 class DataConfig(StrictConfig):
@@ -28,6 +55,12 @@ class DataConfig(StrictConfig):
     min_px: int = Field(64, ge=1)  # visible pixels, likewise
     augment: Path | None = Path("configs/augment/default.yaml")  # null = no augmentation
     workers: int = Field(0, ge=0)  # DataLoader worker processes
+    # Where crops come from: "dataset" (the BOP split of --data: rendered, or real after
+    # `datagen primitives`), "online" (rendered on the fly, see OnlineConfig) or "mix"
+    # (a fraction `mix` of every batch online, the rest from the dataset).
+    source: Literal["dataset", "online", "mix"] = "dataset"
+    mix: float = Field(0.5, ge=0, le=1)
+    online: OnlineConfig = OnlineConfig()
 
 
 class NetConfig(StrictConfig):
@@ -36,6 +69,7 @@ class NetConfig(StrictConfig):
     width: int = Field(64, ge=4)
     code_dim: int = Field(128, ge=8)
     detach_primitives: bool = False  # keypoint net input: predicted primitives without gradient to them
+    skips: bool = False  # U-Net skips from the crop encoder into the primitive decoder (not the paper's)
     weights: Path | None = None  # optional local state dict of the pose network to start from
 
 
@@ -48,6 +82,8 @@ class TrainConfig(StrictConfig):
     betas: Range = (0.9, 0.999)
     weight_decay: float = Field(0.0, ge=0)
     lambda_rec: float = Field(1.0, ge=0)  # L_P
+    rec_loss: Literal["paper", "bce"] = "paper"  # L_R of PrimA6D, or per-pixel binary cross-entropy
+    rec_fg_weight: float = Field(1.0, gt=0)  # bce: weight of the primitive's pixels (background 1)
     lambda_adv: float = Field(0.01, ge=0)  # L_G (0 = no discriminator)
     lambda_kp: float = Field(0.1, ge=0)  # keypoint NLL
     # Keypoint NLL (paper eq. 3): e = error in crop px / kp_scale, sigma = exp(xi) = the mean
@@ -59,7 +95,12 @@ class TrainConfig(StrictConfig):
     # predicted ones (teacher forcing; 0 = the paper's joint training). Early predicted
     # primitives are noise, so the keypoint net learns nothing from them until they improve.
     teacher_forcing: float = Field(0.0, ge=0, le=1)
+    sigma_on_forced: bool = True  # False: sigma does not learn from teacher-forced batches
+    lr_schedule: Literal["constant", "cosine"] = "constant"  # cosine: lr -> 0 over all steps
     max_samples: int | None = Field(None, ge=1)  # cap on training crops per object (None = all)
+    # Held-out online renders on which sigma_o is calibrated after the last epoch and stored
+    # with the weights (model.calibrate; 0 = none: `model predict` then defaults to 0.4)
+    calibrate: int = Field(0, ge=0)
     seed: int = 0
 
 

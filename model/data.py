@@ -127,6 +127,19 @@ def load_augmenter(path: Path | None) -> Augmenter | None:
     return None if path is None else build_augmenter(load_augment_config(path))
 
 
+def crop_item(rgb: np.ndarray, prims: np.ndarray, kp: np.ndarray, box: np.ndarray, index: int
+              ) -> dict[str, torch.Tensor]:
+    """A training item from a (S, S, 3) uint8 RGB crop, its (3, S, S, 3) uint8 primitives,
+    (3, 14, 2) keypoints (crop px) and box (u0, v0, side): see :class:`CropDataset`."""
+    return {
+        "crop": torch.from_numpy(rgb).permute(2, 0, 1).float().div_(255),
+        "primitives": torch.from_numpy(prims).permute(0, 3, 1, 2).float().div_(255),
+        "keypoints": torch.from_numpy(kp.astype(np.float32)),
+        "box": torch.from_numpy(box),
+        "index": torch.tensor(index),
+    }
+
+
 class CropDataset(Dataset):
     """Crops of one object for the pose network.
 
@@ -174,13 +187,7 @@ class CropDataset(Dataset):
         prims = np.stack([crop_image(read_primitive(image_path(inst.scene, f"primitive_{a}", inst.im_id,
                                                                  inst.gt_id)), box, S) for a in AXES])
         kp = keypoint_targets(inst.R, inst.t, inst.K, self.diameter, box, S)
-        return {
-            "crop": torch.from_numpy(rgb).permute(2, 0, 1).float().div_(255),
-            "primitives": torch.from_numpy(prims).permute(0, 3, 1, 2).float().div_(255),
-            "keypoints": torch.from_numpy(kp.astype(np.float32)),
-            "box": torch.from_numpy(box),
-            "index": torch.tensor(i),
-        }
+        return crop_item(rgb, prims, kp, box, i)
 
 
 def class_map(scene: Path, im_id: int, obj_ids: list[int], gts: list, shape: tuple[int, int]) -> np.ndarray:

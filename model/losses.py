@@ -33,6 +33,7 @@ from torch import Tensor
 
 __all__ = [
     "DEFAULT_WEIGHTS",
+    "axis_bce_loss",
     "axis_reconstruction_loss",
     "discriminator_loss",
     "generator_loss",
@@ -80,14 +81,32 @@ def axis_reconstruction_loss(pred: Tensor, target: Tensor, alpha: float = 5.0,
     return (w * loss_c).sum(-1)
 
 
-def reconstruction_loss(pred: Tensor, target: Tensor, weight: Tensor | None = None,
-                        **kwargs: float) -> tuple[Tensor, Tensor]:
-    """L_P = L_R(P_x) + L_R(P_y) + L_R(P_z).
+def axis_bce_loss(pred: Tensor, target: Tensor, fg_weight: float = 1.0) -> Tensor:
+    """Binary cross-entropy of one primitive image per sample: ``(B, C, H, W) x2 -> (B,)``,
+    the weighted mean over channels and pixels, the pixels of the primitive (any channel of
+    the target above 0) weighted ``fg_weight`` and the black background 1. Unlike L_R it
+    counts every pixel, so the background is learnt exactly rather than as a haze; the
+    weight keeps the few primitive pixels from being given up for it (see docs/model.md)."""
+    if pred.shape != target.shape or pred.ndim != 4:
+        raise ValueError(f"pred and target must be equal (B, C, H, W), got "
+                         f"{tuple(pred.shape)} and {tuple(target.shape)}")
+    bce = F.binary_cross_entropy(pred, target, reduction="none")
+    w = 1.0 + (fg_weight - 1.0) * (target.amax(1, keepdim=True) > 0).to(pred.dtype)
+    w = w.expand_as(bce)
+    return (w * bce).flatten(1).sum(-1) / w.flatten(1).sum(-1)
+
+
+def reconstruction_loss(pred: Tensor, target: Tensor, weight: Tensor | None = None, kind: str = "paper",
+                        fg_weight: float = 1.0, **kwargs: float) -> tuple[Tensor, Tensor]:
+    """L_P = L_R(P_x) + L_R(P_y) + L_R(P_z) (``kind="paper"``), or the same sum of
+    :func:`axis_bce_loss` (``kind="bce"``).
 
     Args:
         pred, target: ``(B, 3, 3, H, W)`` primitives in [0, 1] (axes x, y, z).
         weight: optional ``(B,)`` or ``(B, 3)`` non-negative weights of samples / axes
             (0 = ignore); each axis term is the weighted batch mean.
+        kind: ``paper`` or ``bce``.
+        fg_weight: :func:`axis_bce_loss`'s weight of the primitive's pixels (``bce`` only).
         **kwargs: forwarded to :func:`axis_reconstruction_loss`.
 
     Returns:
@@ -96,8 +115,13 @@ def reconstruction_loss(pred: Tensor, target: Tensor, weight: Tensor | None = No
     if pred.shape != target.shape or pred.ndim != 5 or pred.shape[1] != 3:
         raise ValueError(f"pred and target must be equal (B, 3, C, H, W), got "
                          f"{tuple(pred.shape)} and {tuple(target.shape)}")
+    if kind not in ("paper", "bce"):
+        raise ValueError(f"reconstruction loss kind must be paper or bce, got {kind!r}")
     b = pred.shape[0]
-    per = axis_reconstruction_loss(pred.flatten(0, 1), target.flatten(0, 1), **kwargs)
+    if kind == "bce":
+        per = axis_bce_loss(pred.flatten(0, 1), target.flatten(0, 1), fg_weight)
+    else:
+        per = axis_reconstruction_loss(pred.flatten(0, 1), target.flatten(0, 1), **kwargs)
     per_axis = _weighted_batch_mean(per.view(b, 3), weight)
     return per_axis.sum(), per_axis
 

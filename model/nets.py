@@ -318,41 +318,58 @@ class PrimitiveNet(nn.Module):
     out_size = 64
 
     def __init__(self, code_dim: int = 128, width: int = 64, depth: int = 34,
-                 maxpool: bool = False) -> None:
+                 maxpool: bool = False, skips: bool = False) -> None:
         super().__init__()
         w = width
-        self.code_dim = code_dim
+        self.code_dim, self.skips = code_dim, skips
         self.encoder = ResNetEncoder(depth, 3, w, maxpool=maxpool)
         self.pool = nn.AdaptiveAvgPool2d(4)
         self.to_code = nn.Linear(self.encoder.channels[-1] * 16, code_dim)
         self.c0 = 8 * w
         self.from_code = nn.Sequential(nn.Linear(code_dim, self.c0 * 16), nn.LeakyReLU(0.1, True))
         chans = [8 * w, 4 * w, 2 * w, w, max(w // 2, 4)]
-        stages = []
-        for cin, cout in pairwise(chans):
-            stages += [nn.ConvTranspose2d(cin, cin, 3, stride=2, padding=1, output_padding=1,
-                                          bias=False),
-                       nn.BatchNorm2d(cin), nn.LeakyReLU(0.1, True),
-                       nn.Conv2d(cin, cout, 3, padding=1, bias=False),
-                       nn.BatchNorm2d(cout), nn.LeakyReLU(0.1, True)]
-        self.decoder = nn.Sequential(*stages)
+        # skips: encoder maps of layer3, layer2, layer1 (4w, 2w, w channels) join the
+        # decoder after its first three upsamplings (8x8, 16x16, 32x32 for a 64x64 crop)
+        extra = [self.encoder.channels[3], self.encoder.channels[2], self.encoder.channels[1], 0] if skips else [0] * 4
+        self.up = nn.ModuleList()
+        self.fuse = nn.ModuleList()
+        for (cin, cout), e in zip(pairwise(chans), extra, strict=True):
+            self.up.append(nn.Sequential(
+                nn.ConvTranspose2d(cin, cin, 3, stride=2, padding=1, output_padding=1, bias=False),
+                nn.BatchNorm2d(cin), nn.LeakyReLU(0.1, True)))
+            self.fuse.append(nn.Sequential(nn.Conv2d(cin + e, cout, 3, padding=1, bias=False),
+                                           nn.BatchNorm2d(cout), nn.LeakyReLU(0.1, True)))
         self.heads = nn.ModuleList(nn.Conv2d(chans[-1], 3, 3, padding=1) for _ in range(N_AXES))
         for head in self.heads:
             nn.init.constant_(head.bias, -3.0)
 
+    def _features(self, x: Tensor) -> tuple[Tensor, list[Tensor]]:
+        feats = self.encoder(x)
+        return self.to_code(self.pool(feats[-1]).flatten(1)), feats
+
     def encode(self, x: Tensor) -> Tensor:
         """``(B, 3, H, W)`` normalized crop -> code ``(B, code_dim)``."""
-        return self.to_code(self.pool(self.encoder(x)[-1]).flatten(1))
+        return self._features(x)[0]
 
-    def decode(self, code: Tensor) -> Tensor:
-        """code ``(B, code_dim)`` -> primitives ``(B, 3, 3, 64, 64)`` in [0, 1]."""
+    def decode(self, code: Tensor, feats: list[Tensor] | None = None) -> Tensor:
+        """code ``(B, code_dim)`` (and, with skips, the encoder maps) -> primitives
+        ``(B, 3, 3, 64, 64)`` in [0, 1]."""
+        if self.skips and feats is None:
+            raise ValueError("a PrimitiveNet with skips decodes from the encoder maps too")
         y = self.from_code(code).view(-1, self.c0, 4, 4)
-        y = self.decoder(y)
+        skip = [feats[3], feats[2], feats[1], None] if self.skips else [None] * 4
+        for up, fuse, s in zip(self.up, self.fuse, skip, strict=True):
+            y = up(y)
+            if s is not None:
+                if s.shape[-2:] != y.shape[-2:]:
+                    s = F.interpolate(s, size=y.shape[-2:], mode="bilinear", align_corners=False)
+                y = torch.cat([y, s], 1)
+            y = fuse(y)
         return torch.stack([torch.sigmoid(h(y)) for h in self.heads], dim=1)
 
     def forward(self, x: Tensor) -> tuple[Tensor, Tensor]:
-        code = self.encode(x)
-        return self.decode(code), code
+        code, feats = self._features(x)
+        return self.decode(code, feats), code
 
 
 class Discriminator(nn.Module):
@@ -460,12 +477,19 @@ class PrimA6D(nn.Module):
 
     def __init__(self, width: int = 64, code_dim: int = 128, primitive_depth: int = 34,
                  keypoint_depth: int = 18, detach_primitives: bool = False,
-                 maxpool: bool = False) -> None:
+                 maxpool: bool = False, skips: bool = False) -> None:
         super().__init__()
         self.width = width
         self.detach_primitives = detach_primitives
-        self.primitive_net = PrimitiveNet(code_dim, width, primitive_depth, maxpool=maxpool)
+        self.primitive_net = PrimitiveNet(code_dim, width, primitive_depth, maxpool=maxpool, skips=skips)
         self.keypoint_net = KeypointNet(width, keypoint_depth, maxpool=maxpool)
+
+    @classmethod
+    def from_config(cls, net: dict) -> PrimA6D:
+        """The network of a ``net`` config section (``model.config.NetConfig`` as a dict,
+        as stored in ``run.json`` and ``model.pt``); absent keys take their defaults."""
+        return cls(width=net["width"], code_dim=net["code_dim"], detach_primitives=net.get("detach_primitives", False),
+                   skips=net.get("skips", False))
 
     def forward(self, crops: Tensor, keypoint_input: Tensor | None = None) -> dict[str, Tensor]:
         """``keypoint_input``: optional (B, 3, 3, 64, 64) primitives fed to the keypoint net

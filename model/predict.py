@@ -77,6 +77,7 @@ class PoseNet:
     crop_size: int
     box_scale: float
     surface: ModelSurface | None = None
+    sigma_o: float | None = None  # calibrated at training (model.calibrate), None if not
 
 
 @dataclass
@@ -103,10 +104,11 @@ def load_pose_nets(run: str | Path, obj_ids: list[int] | None = None, device: to
             raise KeyError(f"{meta_path}: object {o} was not trained in this run")
         ck = load_checkpoint(object_dir(run, o) / "model.pt")
         nc = ck["net"]
-        net = PrimA6D(width=nc["width"], code_dim=nc["code_dim"], detach_primitives=nc["detach_primitives"])
+        net = PrimA6D.from_config(nc)
         net.load_state_dict(ck["model"])
         net.eval().to(device)
-        nets[o] = PoseNet(net, o, float(ck["diameter"]), int(ck["crop_size"]), float(ck["box_scale"]))
+        nets[o] = PoseNet(net, o, float(ck["diameter"]), int(ck["crop_size"]), float(ck["box_scale"]),
+                          sigma_o=ck.get("sigma_o"))
     return nets
 
 
@@ -228,14 +230,16 @@ def _targets(dataset: Path, split: str) -> dict[tuple[int, int], dict[int, int]]
 
 
 def predict(dataset: str | Path, split: str, run: str | Path, out: str | Path, detections: str = "gt",
-            sigma_o: float = SIGMA_O, use_icp: bool = False, sigma_icp: float = 0.4, device: str = "auto",
+            sigma_o: float | None = None, use_icp: bool = False, sigma_icp: float = 0.4, device: str = "auto",
             obj_ids: list[int] | None = None, scene_ids: list[int] | None = None,
             progress: Callable[[int, int], None] | None = None) -> dict[str, float]:
     """Estimate the poses in a split and write ``out`` (BOP CSV) and its uncertainty sidecar.
 
     Images: those of ``{split}_targets_bop19.json`` when the dataset has it (objects and
-    instance counts from the targets), else every image of the split. Returns a summary
-    (images, detections, estimates, refined, crops per second of the networks).
+    instance counts from the targets), else every image of the split. ``sigma_o`` None:
+    each object's calibrated threshold (stored with its weights), else SIGMA_O (0.4).
+    Returns a summary (images, detections, estimates, refined, crops per second of the
+    networks, the sigma_o used per object).
     """
     dataset, out = Path(dataset), Path(out)
     clean_stale(out.parent)  # temporaries of a killed earlier run
@@ -243,6 +247,8 @@ def predict(dataset: str | Path, split: str, run: str | Path, out: str | Path, d
         raise ValueError(f"--detections must be gt or segnet, got {detections!r}")
     dev = resolve_device(device)
     nets = load_pose_nets(run, obj_ids, dev)
+    thresholds = {o: sigma_o if sigma_o is not None else (pn.sigma_o if pn.sigma_o is not None else SIGMA_O)
+                  for o, pn in nets.items()}
     if use_icp:
         mdir = models_dir(dataset)
         for o, pn in nets.items():
@@ -292,7 +298,7 @@ def predict(dataset: str | Path, split: str, run: str | Path, out: str | Path, d
         rows = []
         for p in preds:
             pn = nets[p.det.obj_id]
-            r = estimate(p, pn, cam.K, sigma_o, depth, sigma_icp if use_icp else None)
+            r = estimate(p, pn, cam.K, thresholds[p.det.obj_id], depth, sigma_icp if use_icp else None)
             if r is None:
                 continue
             R, t, norm, refined = r
@@ -300,7 +306,7 @@ def predict(dataset: str | Path, split: str, run: str | Path, out: str | Path, d
             rows.append((p, R, t, norm))
         dt = time.perf_counter() - t0
         for p, R, t, norm in rows:
-            valid = p.sigma < sigma_o
+            valid = p.sigma < thresholds[p.det.obj_id]
             ests.append(Estimate(sid, im, p.det.obj_id, p.det.score / (1.0 + norm), R, t, dt))
             uncs.append(Uncertainty(sid, im, p.det.obj_id, p.sigma, valid, norm, p.keypoints))
         if progress:
@@ -309,4 +315,4 @@ def predict(dataset: str | Path, split: str, run: str | Path, out: str | Path, d
     write_results(out, ests)
     write_uncertainty(uncertainty_path(out), out.name, uncs)
     return {"images": len(jobs), "detections": n_det, "estimates": len(ests), "refined": n_refined,
-            "crops_per_s": n_crops / net_time if net_time > 0 else math.nan}
+            "crops_per_s": n_crops / net_time if net_time > 0 else math.nan, "sigma_o": thresholds}

@@ -6,6 +6,7 @@ Run folder (``--out RUN``)::
     RUN/obj_OBJID/last.pt         checkpoint after the last finished epoch (resume)
     RUN/obj_OBJID/model.pt        final weights (the object is complete)
     RUN/obj_OBJID/log.csv         per-epoch losses, keypoint error (px), mean sigma per axis
+    RUN/obj_OBJID/calibration.json sigma_o calibrated on held-out renders (train.calibrate > 0)
     RUN/segnet/{last,model}.pt, log.csv
 
 Every file is written to a temporary name and renamed, so a killed run resumes from the
@@ -19,12 +20,14 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 import pickle
 import time
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import torch
 import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel as DDP
@@ -97,6 +100,15 @@ def load_checkpoint(path: str | Path) -> dict:
 
 def _unwrap(m: torch.nn.Module) -> torch.nn.Module:
     return m.module if isinstance(m, DDP) else m
+
+
+def _finite(v: object) -> object:
+    """JSON-safe copy: infinite floats (sigma_o = every axis) become null."""
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_finite(x) for x in v]
+    return None if isinstance(v, float) and not np.isfinite(v) else v
 
 
 def _write_log(path: Path, rows: list[dict[str, float]]) -> None:
@@ -186,6 +198,54 @@ def init_run(run: Path, dataset: Path, split: str, obj_ids: list[int], cfg: Mode
 
 # --------------------------------------------------------------------------- pose network
 
+class CropSource:
+    """The training batches of one object's pose network, from ``data.source``:
+
+    - ``dataset``: :class:`model.data.CropDataset` of the split, shuffled each epoch;
+    - ``online``: :class:`model.online.OnlineCrops`, ``data.online.epoch_size`` crops an epoch;
+    - ``mix``: each batch ``round(mix x batch)`` online crops and the rest from the dataset
+      (an epoch = one pass over the dataset).
+
+    The online stream is one DataLoader for the whole run (its workers render ahead and
+    live until the run ends); ``start`` (the first epoch to run) seeds it, so a resumed run
+    sees new crops.
+    """
+
+    def __init__(self, dataset: Path, split: str, obj_id: int, cfg: ModelConfig, start: int, world: int,
+                 rank: int) -> None:
+        tc, dc = cfg.train, cfg.data
+        self.cfg, self.world, self.rank = cfg, world, rank
+        batch = tc.batch_size
+        self.n_online = {"dataset": 0, "online": batch, "mix": round(dc.mix * batch)}[dc.source]
+        self.ds = None
+        if self.n_online < batch:
+            self.ds = CropDataset(dataset, split, obj_id, dc, train=True, seed=tc.seed, max_samples=tc.max_samples)
+        self._stream = None
+        if self.n_online > 0:
+            from .online import OnlineCrops
+            crops = OnlineCrops(dataset, split, obj_id, dc, seed=tc.seed * 1009 + rank, start=start)
+            per_rank = max(1, self.n_online // world)
+            self._stream = iter(DataLoader(crops, batch_size=per_rank, num_workers=dc.workers))
+        if self.ds is not None:
+            self.steps_per_epoch = len(_loader(self.ds, batch - self.n_online, 0, tc.seed, 0, world, rank))
+        else:
+            self.steps_per_epoch = -(-dc.online.epoch_size // batch)
+
+    def epoch(self, epoch: int):
+        """The batches of one epoch: dicts of ``crop``, ``primitives``, ``keypoints``."""
+        tc, dc = self.cfg.train, self.cfg.data
+        if self.ds is None:
+            for _ in range(self.steps_per_epoch):
+                yield next(self._stream)
+            return
+        self.ds.set_epoch(epoch)
+        for b in _loader(self.ds, tc.batch_size - self.n_online, dc.workers, tc.seed, epoch, self.world, self.rank):
+            if self._stream is not None:
+                o = next(self._stream)
+                b = {k: torch.cat([b[k], o[k]]) for k in ("crop", "primitives", "keypoints")}
+            yield b
+
+
 def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: Path, device: torch.device,
                  progress: Progress | None = None) -> Path:
     """Train (or resume) the pose network of one object; returns its ``model.pt``."""
@@ -196,8 +256,8 @@ def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: 
         return final
     tc, dc, nc = cfg.train, cfg.data, cfg.net
     torch.manual_seed(tc.seed)
-    ds = CropDataset(dataset, split, obj_id, dc, train=True, seed=tc.seed, max_samples=tc.max_samples)
-    net = PrimA6D(width=nc.width, code_dim=nc.code_dim, detach_primitives=nc.detach_primitives).to(device)
+    diameter = object_diameters(dataset)[obj_id]
+    net = PrimA6D.from_config(nc.model_dump()).to(device)
     if nc.weights is not None:
         load_weights(net, nc.weights)
     disc = Discriminator(width=nc.width).to(device) if tc.lambda_adv > 0 else None
@@ -205,23 +265,26 @@ def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: 
     opt_d = torch.optim.Adam(disc.parameters(), lr=tc.lr, betas=tc.betas) if disc is not None else None
     last = odir / "last.pt"
     start, log = _restore(odir, {"model": net, "opt_g": opt_g, "disc": disc, "opt_d": opt_d})
+    source = CropSource(dataset, split, obj_id, cfg, start, world, rank)
     net, disc = _ddp(net, device, world), _ddp(disc, device, world)
     task = f"obj {obj_id}"
-    steps_per_epoch = len(_loader(ds, tc.batch_size, 0, tc.seed, 0, world, rank))
-    total = tc.epochs * steps_per_epoch
+    total = tc.epochs * source.steps_per_epoch
     for epoch in range(start, tc.epochs):
-        ds.set_epoch(epoch)
         tf_rng = torch.Generator().manual_seed(tc.seed * 7919 + epoch)
         net.train()
         sums: dict[str, float] = {}
         n_seen, t0 = 0, time.perf_counter()
-        for step, b in enumerate(_loader(ds, tc.batch_size, dc.workers, tc.seed, epoch, world, rank)):
+        for step, b in enumerate(source.epoch(epoch)):
             crop = normalize(b["crop"].to(device))
             prims, kp = b["primitives"].to(device), b["keypoints"].to(device)
             forced = tc.teacher_forcing > 0 and bool(torch.rand((), generator=tf_rng) < tc.teacher_forcing)
             out = net(crop, prims if forced else None)
-            l_rec, rec_axes = L.reconstruction_loss(out["primitives"], prims)
-            l_kp, _ = L.keypoint_nll(out["keypoints"], out["log_sigma"], kp, scale=tc.kp_scale, beta=tc.kp_beta)
+            l_rec, rec_axes = L.reconstruction_loss(out["primitives"], prims, kind=tc.rec_loss,
+                                                   fg_weight=tc.rec_fg_weight)
+            # forced batches teach the keypoints only: sigma learns the error of the keypoints
+            # read from predicted primitives, the input it has at test time
+            log_sigma = out["log_sigma"].detach() if forced and not tc.sigma_on_forced else out["log_sigma"]
+            l_kp, _ = L.keypoint_nll(out["keypoints"], log_sigma, kp, scale=tc.kp_scale, beta=tc.kp_beta)
             loss = tc.lambda_rec * l_rec + tc.lambda_kp * l_kp
             l_g = l_d = torch.zeros((), device=device)
             if disc is not None:
@@ -229,6 +292,9 @@ def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: 
                     p.requires_grad_(False)
                 l_g = L.generator_loss(disc(out["primitives"].flatten(0, 1)))
                 loss = loss + tc.lambda_adv * l_g
+            if tc.lr_schedule == "cosine":  # per step, from lr to 0 over the whole run
+                for g in opt_g.param_groups:
+                    g["lr"] = 0.5 * tc.lr * (1 + math.cos(math.pi * (epoch * source.steps_per_epoch + step) / total))
             opt_g.zero_grad(set_to_none=True)
             loss.backward()
             opt_g.step()
@@ -251,7 +317,7 @@ def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: 
                 sums[k] = sums.get(k, 0.0) + v * n
             n_seen += n
             if progress and rank == 0:
-                progress(task, epoch * steps_per_epoch + step + 1, total, metrics)
+                progress(task, epoch * source.steps_per_epoch + step + 1, total, metrics)
         row = {"epoch": float(epoch), **{k: v / max(1, n_seen) for k, v in sums.items()},
                "seconds": time.perf_counter() - t0}
         log.append(row)
@@ -264,9 +330,16 @@ def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: 
             _write_log(odir / "log.csv", log)
         _barrier()
     if rank == 0:
+        sigma_o = None
+        if tc.calibrate > 0:
+            from .calibrate import calibrate
+
+            cal = calibrate(_unwrap(net), dataset, split, obj_id, dc, tc.calibrate, tc.seed, device)
+            sigma_o = cal["sigma_o"]
+            write_json(odir / "calibration.json", _finite(cal))
         _save({"model": _unwrap(net).state_dict(), "net": json.loads(nc.model_dump_json()), "obj_id": obj_id,
-               "diameter": ds.diameter, "epochs": tc.epochs, "crop_size": dc.crop_size,
-               "box_scale": dc.box_scale, "kp_scale": tc.kp_scale}, final)
+               "diameter": diameter, "epochs": tc.epochs, "crop_size": dc.crop_size,
+               "box_scale": dc.box_scale, "kp_scale": tc.kp_scale, "sigma_o": sigma_o}, final)
     _barrier()
     return final
 

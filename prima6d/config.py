@@ -43,7 +43,9 @@ class Model(StrictConfig):
     epochs: int | None = Field(None, ge=1)  # None = the model config's
     # gt: boxes of the GT visible masks (the segnet is not trained); segnet: train it and detect with it
     detections: Literal["gt", "segnet"] = "gt"
-    sigma_o: float = Field(SIGMA_O, ge=0)  # Algorithm 1: an axis is valid when sigma < sigma_o
+    # Algorithm 1: an axis is valid when sigma < sigma_o; null = the threshold calibrated at
+    # training and stored with the weights (train.calibrate), else the paper's 0.4
+    sigma_o: float | None = Field(SIGMA_O, ge=0)
     sigma_icp: float = Field(0.4, ge=0)  # ICP only when ||sigma_valid|| < sigma_icp
 
 

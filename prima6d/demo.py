@@ -126,14 +126,16 @@ def _write_json(path: Path, obj: object) -> None:
     write_text(path, json.dumps(obj, indent=1) + "\n")
 
 
-def predict_stage(cfg: DemoConfig, out: Path, method: str, sigma_o: float, icp: bool = False) -> Stage:
-    """``model predict`` of the scans into ``result_path(out, method)`` at ``sigma_o``."""
+def predict_stage(cfg: DemoConfig, out: Path, method: str, sigma_o: float | None, icp: bool = False) -> Stage:
+    """``model predict`` of the scans into ``result_path(out, method)`` at ``sigma_o``
+    (None: the calibrated thresholds stored with the weights)."""
     m = cfg.model
+    so = "calibrated" if sigma_o is None else f"{sigma_o:g}"
     return Stage(
-        f"predict-{method}", f"single view, {'RGB + ICP on depth' if icp else 'RGB'}, sigma_o {sigma_o:g} "
-        "(model predict)",
+        f"predict-{method}", f"single view, {'RGB + ICP on depth' if icp else 'RGB'}, sigma_o {so} (model predict)",
         (console_script("model"), "predict", "--data", str(out / DATASET), "--split", "test", "--weights", str(out / "run"),
-         "--out", str(result_path(out, method)), "--detections", m.detections, "--sigma-o", f"{sigma_o:g}",
+         "--out", str(result_path(out, method)), "--detections", m.detections,
+         *([] if sigma_o is None else ["--sigma-o", f"{sigma_o:g}"]),
          *(["--icp", "--sigma-icp", f"{m.sigma_icp:g}"] if icp else [])),
         (result_path(out, method),))
 
@@ -278,7 +280,8 @@ def report(cfg: DemoConfig, out: str | Path, done: dict | None = None) -> dict:
         epochs = json.loads(run_json.read_text())["config"]["train"]["epochs"] if run_json.is_file() else None
     scale = (f"objects {', '.join(map(str, cfg.objects))}; {n_train} training images, {epochs} epochs "
              f"({cfg.model.config}); {cfg.scans.scenes} scans x {cfg.scans.frames} frames; "
-             f"detections {cfg.model.detections}, sigma_o {cfg.model.sigma_o:g}; "
+             f"detections {cfg.model.detections}, sigma_o "
+             f"{'calibrated' if cfg.model.sigma_o is None else format(cfg.model.sigma_o, 'g')}; "
              f"stage wall time {seconds:.0f} s")
     head = ["measurements", "optimization", *(h for _, h in COLUMNS), "estimates / targets",
             "jitter t / r (landmarks)"]

@@ -77,8 +77,17 @@ def validate(cls: type[M], data: dict, where: str) -> M:
         return cls.model_validate(data)
     except ValidationError as e:
         msgs = [f"field '{'.'.join(str(x) for x in err['loc']) or 'config'}': "
-                f"{' '.join(err['msg'].removeprefix('Value error, ').split())}" for err in e.errors()]
+                f"{' '.join(err['msg'].removeprefix('Value error, ').split())}{_given(err)}" for err in e.errors()]
         raise ConfigError(f"{where}: " + "; ".join(msgs)) from None
+
+
+def _given(err: dict) -> str:
+    """`` (got VALUE)`` for an error about a scalar the user wrote (a misspelt choice, say)."""
+    v = err.get("input")
+    if err.get("type") in ("missing", "extra_forbidden") or not isinstance(v, str | int | float | bool):
+        return ""
+    text = repr(v)
+    return f" (got {text})" if len(text) <= 60 else ""
 
 
 def load_yaml(cls: type[M], path: str | Path | None, **overrides: object) -> M:

@@ -287,3 +287,19 @@ def test_total_loss_combines_the_parts():
     torch.testing.assert_close(total0, rec + kp)
     with pytest.raises(KeyError, match="lambda_gan"):
         losses.total_loss(out, prim_gt, kp_gt, weights={"lambda_gan": 1.0})
+
+
+def test_bce_reconstruction_hand_values():
+    """2 x 2 one-channel image, the primitive on one pixel (target 1, predicted 0.5), the
+    background predicted 0.25: BCE ln 2 there and -ln 0.75 on the 3 others, weighted w : 1."""
+    pred = torch.tensor([[[[0.5, 0.25], [0.25, 0.25]]]])
+    target = torch.tensor([[[[1.0, 0.0], [0.0, 0.0]]]])
+    for w in (1.0, 10.0):
+        expected = (w * math.log(2) - 3 * math.log(0.75)) / (w + 3)
+        assert losses.axis_bce_loss(pred, target, w).item() == pytest.approx(expected, rel=1e-6)
+    # through reconstruction_loss: three axes of the same image sum
+    p5, t5 = pred.expand(1, 3, 1, 2, 2), target.expand(1, 3, 1, 2, 2)
+    total, _ = losses.reconstruction_loss(p5, t5, kind="bce", fg_weight=10.0)
+    assert total.item() == pytest.approx(3 * (10 * math.log(2) - 3 * math.log(0.75)) / 13, rel=1e-6)
+    with pytest.raises(ValueError, match="paper or bce"):
+        losses.reconstruction_loss(p5, t5, kind="l2")

@@ -113,6 +113,23 @@ def test_primitive_net_shapes_and_range(hw):
     assert prim.min() >= 0 and prim.max() <= 1
 
 
+def test_primitive_net_skips_use_the_encoder_maps():
+    """With skips the primitives depend on the encoder's spatial maps, not only on the code:
+    the same code with other maps decodes differently; decoding without maps is refused."""
+    torch.manual_seed(0)
+    net = nets.PrimitiveNet(code_dim=16, width=4, skips=True).eval()
+    x = torch.randn(2, 3, 64, 64)
+    prim, code = net(x)
+    assert prim.shape == (2, 3, 3, 64, 64) and code.shape == (2, 16)
+    feats = net.encoder(torch.randn(2, 3, 64, 64))
+    assert not torch.allclose(net.decode(code, feats), prim)
+    with pytest.raises(ValueError, match="encoder maps"):
+        net.decode(code)
+    # a PrimA6D built from a config dict has them too
+    pa = nets.PrimA6D.from_config({"width": 4, "code_dim": 16, "skips": True})
+    assert pa.primitive_net.skips and not nets.PrimA6D.from_config({"width": 4, "code_dim": 16}).primitive_net.skips
+
+
 def test_discriminator_shapes():
     d = nets.Discriminator(3, width=4)
     assert d(torch.rand(2, 3, 64, 64)).shape == (2,)

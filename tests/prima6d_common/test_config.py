@@ -33,8 +33,8 @@ def test_values_defaults_and_overrides(tmp_path):
 
 
 @pytest.mark.parametrize("text, message", [
-    ("train: {epochs: 0, lr: -1}\n", "c.yaml: field 'train.epochs': Input should be greater than or equal to 1; "
-                                     "field 'train.lr': Input should be greater than 0"),
+    ("train: {epochs: 0, lr: -1}\n", "c.yaml: field 'train.epochs': Input should be greater than or equal to 1 "
+                                     "(got 0); field 'train.lr': Input should be greater than 0 (got -1)"),
     ("train: {epochs: 3}\ntrain: {epochs: 4}\n", "c.yaml: malformed YAML at line 2, column 1: duplicate key 'train'"),
     ("train: {epochs: 3\n", "c.yaml: malformed YAML at line 2, column 1:"),
     ("- train\n", "c.yaml: expected a mapping at the top level, got list"),

@@ -1,0 +1,179 @@
+"""Does the pose network learn on a CPU? The default CPU recipe, trained and tested as a user would.
+
+    python benchmarks/learning.py [--config benchmarks/learning.yaml] [--out out/learning]
+                                  [--report benchmarks/results/learning.md]
+
+The config is a ``prima6d demo`` config (configs/demo/*.yaml format). Steps:
+
+1. the demo's stages (prima6d/demo.py): a few path-traced images (backgrounds for the online
+   source), rendered robot scans of objects 10 (l_bracket, asymmetric) and 5 (hex_nut,
+   6-fold symmetric) that training never sees (``datagen scan``, split test), ``model
+   train`` with the config's model recipe (``configs/model/cpu.yaml``: crops rendered on
+   the fly), ``model predict`` with GT detections (RGB, and RGB + ICP on depth) at the
+   calibrated sigma_o stored with the weights, ``slam refine`` of both, ``evaluate``;
+2. full axis: ``model predict --sigma-o inf`` (every axis), scored the same way;
+3. per object, on the test crops (GT visible boxes, as predict crops them): the SSIM of each
+   predicted primitive image against the rendered one (scikit-image, RGB, data range 1);
+4. per object, from the full-axis estimates matched to the ground truth
+   (``evaluation.calibration``): the median keypoint error per axis (image px), Spearman's
+   rho of sigma against keypoint error per axis and of ||sigma_valid|| against ADD(-S).
+
+Prints one table and the issue's bars with PASS / FAIL, and writes the report (Markdown)
+and its JSON beside it. Training minutes per object come from the run's log.csv.
+A second run reuses what the first finished in --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from benchmarks.paper.run import per_object_calibration, valid_axis  # noqa: E402
+from evaluation import bop  # noqa: E402
+from evaluation.bop.atomic import write_text  # noqa: E402
+from prima6d import demo as D  # noqa: E402
+from prima6d.config import load_config  # noqa: E402
+
+#: (row label, result method) of the table
+METHODS = (("RGB single view", "prima6drgb"), ("RGB graph", "slamrgb"),
+           ("RGB-D (ICP) single view", "prima6drgbd"), ("RGB-D (ICP) graph", "slamrgbd"),
+           ("RGB single view, full axis", "prima6dfull"))
+SCORES = (("bop19_average_recall", "AR"), ("bop19_average_recall_vsd", "AR_vsd"),
+          ("bop19_average_recall_mssd", "AR_mssd"), ("bop19_average_recall_mspd", "AR_mspd"),
+          ("add_s_accuracy_0.1d", "ADD(-S)"))
+
+
+def train_minutes(run: Path, obj_id: int) -> float:
+    """Sum of the epoch times of one object's training (log.csv), minutes."""
+    path = run / f"obj_{obj_id:06d}" / "log.csv"
+    with path.open() as f:
+        return sum(float(r["seconds"]) for r in csv.DictReader(f)) / 60.0
+
+
+@torch.no_grad()
+def primitive_ssim(data: Path, run: Path, obj_id: int) -> list[float]:
+    """Mean SSIM per axis (x, y, z) of the predicted primitives on the test crops."""
+    from skimage.metrics import structural_similarity
+
+    from model.config import DataConfig
+    from model.data import CropDataset
+    from model.nets import normalize
+    from model.predict import load_pose_nets
+
+    pn = load_pose_nets(run, [obj_id])[obj_id]
+    cfg = DataConfig(crop_size=pn.crop_size, box_scale=pn.box_scale, augment=None, min_visib_fract=0.1, min_px=16)
+    ds = CropDataset(data, "test", obj_id, cfg, train=False)
+    out: list[list[float]] = [[], [], []]
+    for i in range(0, len(ds), 32):
+        items = [ds[j] for j in range(i, min(i + 32, len(ds)))]
+        pred = pn.net(normalize(torch.stack([it["crop"] for it in items])))["primitives"].numpy()
+        for it, p in zip(items, pred, strict=True):
+            gt = it["primitives"].numpy()
+            for a in range(3):
+                out[a].append(structural_similarity(gt[a].transpose(1, 2, 0), p[a].transpose(1, 2, 0),
+                                                    channel_axis=2, data_range=1.0))
+    return [float(np.mean(v)) for v in out]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", type=Path, default=REPO / "benchmarks" / "learning.yaml")
+    ap.add_argument("--out", type=Path, default=REPO / "out" / "learning")
+    ap.add_argument("--report", type=Path, default=REPO / "benchmarks" / "results" / "learning.md")
+    args = ap.parse_args()
+    cfg = load_config(args.config)
+    out: Path = args.out
+    demo_rep = D.run(cfg, out)
+    valid_axis(cfg, out, "prima6dfull", float("inf"))
+    data, run = out / D.DATASET, out / "run"
+    scores = {m: json.loads((out / "eval" / m / "scores.json").read_text()) for _, m in METHODS}
+    full_csv = D.result_path(out, "prima6dfull")
+    ests = bop.read_results(full_csv)
+    unc = bop.read_uncertainty(bop.uncertainty_path(full_csv), ests)
+    calib = per_object_calibration(data, ests, unc, cfg.objects, out / "calibration-full")
+    objects = {}
+    for o in cfg.objects:
+        c = calib[o]
+        recs = [r for r in c.get("estimates", [])]
+        kp = np.array([r["keypoint_error_px"] for r in recs], float).reshape(-1, 3)
+        ck = torch.load(run / f"obj_{o:06d}" / "model.pt", map_location="cpu", weights_only=False)
+        objects[o] = {
+            "train_minutes": train_minutes(run, o),
+            "sigma_o": None if ck.get("sigma_o") is None or not np.isfinite(ck["sigma_o"]) else ck["sigma_o"],
+            "ssim": primitive_ssim(data, run, o),
+            "kp_median_px": [float(np.median(kp[:, a])) if len(kp) else None for a in range(3)],
+            "spearman_kp": [None if s is None else s["rho"] for s in c.get("spearman_keypoint", [None] * 3)],
+            "spearman_add": None if not c.get("spearman_add") else c["spearman_add"]["rho"],
+            "scores": {m: {k: scores[m].get("per_object", {}).get(str(o), {}).get(k) for k, _ in SCORES}
+                       for _, m in METHODS},
+            "matched": c.get("n_matched", 0),
+        }
+    text = report(cfg, demo_rep, objects)
+    print(text)
+    write_text(args.report, text)
+    bop.write_json(args.report.with_suffix(".json"), {"scale": demo_rep["scale"], "objects": {
+        str(o): v for o, v in objects.items()}})
+    print(f"wrote {args.report} and {args.report.with_suffix('.json')}")
+
+
+def _f(v: float | None, fmt: str = ".3f") -> str:
+    return "-" if v is None or not np.isfinite(v) else format(v, fmt)
+
+
+def bars(objects: dict) -> list[tuple[str, bool]]:
+    """The issue's bars (#13, item 3) on the measured figures."""
+    out = []
+    o10, o5 = objects.get(10), objects.get(5)
+    if o10:
+        s = o10["scores"]
+        out += [("obj 10: primitive SSIM >= 0.5 on every axis", min(o10["ssim"]) >= 0.5),
+                ("obj 10: median keypoint error <= 4 px", max(v or 1e9 for v in o10["kp_median_px"]) <= 4),
+                ("obj 10: RGB single-view AR >= 0.30", (s["prima6drgb"]["bop19_average_recall"] or 0) >= 0.30),
+                ("obj 10: RGB single-view ADD(-S) >= 0.20", (s["prima6drgb"]["add_s_accuracy_0.1d"] or 0) >= 0.20),
+                ("obj 10: RGB-D (ICP) single-view AR >= 0.60",
+                 (s["prima6drgbd"]["bop19_average_recall"] or 0) >= 0.60),
+                ("obj 10: Spearman(sigma, keypoint error) >= 0.4 on every axis",
+                 min(v if v is not None else -1 for v in o10["spearman_kp"]) >= 0.4)]
+    if o5:
+        s = o5["scores"]
+        out.append(("obj 5: valid-axis AR > full-axis AR at the default sigma_o",
+                    (s["prima6drgb"]["bop19_average_recall"] or 0) > (s["prima6dfull"]["bop19_average_recall"] or 0)))
+    for o, v in objects.items():
+        s = v["scores"]
+        out.append((f"obj {o}: RGB graph AR > RGB single-view AR",
+                    (s["slamrgb"]["bop19_average_recall"] or 0) > (s["prima6drgb"]["bop19_average_recall"] or 0)))
+    return out
+
+
+def report(cfg, demo_rep: dict, objects: dict) -> str:
+    lines = ["# Learning on a CPU (benchmarks/learning.py)", "",
+             f"**Scale:** {demo_rep['scale']}.", "",
+             "Test: rendered robot scans never seen in training, GT detections. Scores per object.", ""]
+    head = ["object", "minutes", "sigma_o (- = every axis)", "SSIM x/y/z", "kp err x/y/z px", "rho(sigma, kp err) x/y/z",
+            "rho(norm sigma_valid, ADD(-S))"]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for o, v in objects.items():
+        lines.append(f"| {o} | {v['train_minutes']:.1f} | {_f(v['sigma_o'], '.3g')} | "
+                     + "/".join(_f(x, ".2f") for x in v["ssim"]) + " | "
+                     + "/".join(_f(x, ".1f") for x in v["kp_median_px"]) + " | "
+                     + "/".join(_f(x, ".2f") for x in v["spearman_kp"]) + f" | {_f(v['spearman_add'], '.2f')} |")
+    lines += ["", "| object | method | " + " | ".join(h for _, h in SCORES) + " |", "|" + "---|" * (2 + len(SCORES))]
+    for o, v in objects.items():
+        for label, m in METHODS:
+            lines.append(f"| {o} | {label} | " + " | ".join(_f(v["scores"][m][k]) for k, _ in SCORES) + " |")
+    lines += ["", "## The bars of issue #13", ""]
+    lines += [f"- {'PASS' if ok else 'FAIL'}: {name}" for name, ok in bars(objects)]
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    main()

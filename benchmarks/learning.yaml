@@ -1,0 +1,10 @@
+# benchmarks/learning.py: the CPU recipe (configs/model/cpu.yaml) on objects 10 (l_bracket,
+# asymmetric) and 5 (hex_nut, 6-fold symmetric), ~30 min of training each on 2 cores, tested
+# on rendered robot scans that training never sees. A few path-traced images are rendered
+# only as backgrounds for the online crops. Format: configs/demo/*.yaml.
+objects: [10, 5]
+train: {datagen: configs/datagen/demo-train.yaml, scenes: 8, seed: 0}
+scans: {datagen: configs/datagen/demo-train.yaml, scenes: 2, frames: 12, seed: 1000}
+model: {config: configs/model/cpu.yaml, detections: gt, sigma_o: null, sigma_icp: .inf}
+slam: configs/slam/default.yaml
+evaluate: {metrics: "bop,add,auc", workers: 1}

@@ -1,0 +1,117 @@
+"""Does the on-the-fly crop source keep up with training? (``data.source: online``)
+
+    python benchmarks/online_source.py [--config configs/model/cpu.yaml] [--objects 10,5]
+                                       [--repeats 3] [--out benchmarks/results/online_source.json]
+
+Per object, in one run on a quiet machine (nothing else heavy running):
+
+1. Source: crops per second of :class:`model.online.OnlineCrops` delivered by a DataLoader
+   with one worker process (``data.workers: 1``), batches of the config's size, after the
+   worker's start-up; the median of ``--repeats`` runs of 12 batches.
+2. Consumer: crops per second one training step of the config consumes (forward,
+   backward, Adam; the batch already in memory, 2 torch threads); the median of
+   ``--repeats`` runs of 6 steps after 2 warm-up steps.
+3. The ratio source / consumer (the issue's bar: >= 5).
+
+The background source is ``textures`` (no dataset is needed); the built-in objects'
+models are used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+from pathlib import Path
+
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+import torch  # noqa: E402
+from torch.utils.data import DataLoader  # noqa: E402
+
+from datagen.objects import sets  # noqa: E402
+from evaluation.bop.atomic import write_text  # noqa: E402
+from model import losses as L  # noqa: E402
+from model.config import load_config  # noqa: E402
+from model.nets import PrimA6D, normalize  # noqa: E402
+from model.online import OnlineCrops  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def source_rate(obj_id: int, cfg, repeats: int) -> list[float]:
+    """Crops/s from one worker process, one figure per repeat."""
+    data = cfg.data.model_copy(update={"workers": 1, "online": cfg.data.online.model_copy(
+        update={"backgrounds": ["textures"]})})
+    crops = OnlineCrops(sets.builtin_root(), "train_pbr", obj_id, data, seed=0)
+    it = iter(DataLoader(crops, batch_size=cfg.train.batch_size, num_workers=1, prefetch_factor=2))
+    next(it)  # worker start-up, first sheet
+    rates = []
+    for _ in range(repeats):
+        t0, n = time.perf_counter(), 0
+        for _ in range(12):
+            n += len(next(it)["crop"])
+        rates.append(n / (time.perf_counter() - t0))
+    del it
+    return rates
+
+
+def consumer_rate(cfg, repeats: int) -> list[float]:
+    """Crops/s of training steps of the config's network, batch in memory."""
+    torch.set_num_threads(2)
+    torch.manual_seed(0)
+    nc, tc = cfg.net, cfg.train
+    net = PrimA6D.from_config(nc.model_dump())
+    opt = torch.optim.Adam(net.parameters(), lr=tc.lr)
+    B, S = tc.batch_size, cfg.data.crop_size
+    x, prims = torch.rand(B, 3, S, S), torch.rand(B, 3, 3, 64, 64)
+    kp = torch.rand(B, 3, 14, 2) * 64
+
+    def step() -> None:
+        out = net(normalize(x), prims if tc.teacher_forcing > 0 else None)
+        l_rec, _ = L.reconstruction_loss(out["primitives"], prims)
+        l_kp, _ = L.keypoint_nll(out["keypoints"], out["log_sigma"], kp, scale=tc.kp_scale, beta=tc.kp_beta)
+        opt.zero_grad(set_to_none=True)
+        (tc.lambda_rec * l_rec + tc.lambda_kp * l_kp).backward()
+        opt.step()
+
+    for _ in range(2):
+        step()
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(6):
+            step()
+        rates.append(6 * B / (time.perf_counter() - t0))
+    return rates
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--config", type=Path, default=REPO / "configs" / "model" / "cpu.yaml")
+    ap.add_argument("--objects", default="10,5")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "online_source.json")
+    a = ap.parse_args()
+    cfg = load_config(a.config)
+    consumer = consumer_rate(cfg, a.repeats)
+    rows = []
+    print(f"config {a.config.name}: batch {cfg.train.batch_size}, width {cfg.net.width}, "
+          f"camera {cfg.data.online.width}x{cfg.data.online.height} fx {cfg.data.online.fx}, "
+          f"distance {list(cfg.data.online.distance)} mm; {os.cpu_count()} CPUs")
+    print(f"{'object':>6} {'source crops/s':>15} {'training crops/s':>17} {'ratio':>6}")
+    for o in (int(v) for v in a.objects.split(",")):
+        src = source_rate(o, cfg, a.repeats)
+        s, c = statistics.median(src), statistics.median(consumer)
+        rows.append({"obj_id": o, "source_crops_per_s": src, "training_crops_per_s": consumer,
+                     "ratio_of_medians": s / c})
+        print(f"{o:>6} {s:>15.0f} {c:>17.0f} {s / c:>6.1f}")
+    a.out.parent.mkdir(parents=True, exist_ok=True)
+    write_text(a.out, json.dumps({"config": str(a.config), "cpus": os.cpu_count(), "rows": rows}, indent=1) + "\n")
+    print(f"wrote {a.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,421 @@
+"""Training crops rendered on the fly (``data.source: online``): every sample is a fresh
+random pose of the object under random lights and materials on a random background, with
+exact primitive and keypoint targets of the same pose; nothing is written to disk.
+
+Route, one *sheet* per render call:
+
+- The camera of ``data.online`` (width, height, fx, principal point at the centre) sees
+  up to a dozen instances of the object. Each instance has its own rotation (uniform on
+  SO(3), or a stable resting pose seen from a random elevation and azimuth) and depth
+  (``data.online.distance``), placed by dart throwing so that no two instances' image
+  footprints (object and primitive, projected, plus a margin) overlap.
+- pyrender (EGL, or OSMesa with ``PYOPENGL_PLATFORM=osmesa``) renders the RGBA of the
+  sheet: metallic-roughness materials drawn from ``data.online.materials`` (as ``datagen
+  render``'s parts), 1-3 directional lights of random direction and intensity, ambient
+  light, 4x multisampling, transparent background.
+- The rasterizer of ``datagen render``'s labels (:class:`datagen.labels.Labeler`,
+  :mod:`evaluation.raster`) renders the x/y/z primitives of all instances, one call per
+  axis; each instance's targets are its own labels only.
+- Each instance is then cropped as :class:`model.data.CropDataset` crops a dataset
+  instance: :func:`model.crop.crop_box` around its box (the bbox of its projected model,
+  which is its visible box: nothing occludes it) with the shift and zoom jitter, bilinear
+  resampling to ``crop_size``; the same box maps its projected 3 x 14 keypoints. Its RGBA
+  crop is composited on a background patch, then ``data.augment`` runs (patches over the
+  object stand for occluders).
+
+So a crop has the real camera's off-axis perspective and resolution, and batching the
+instances of a sheet amortizes pyrender's fixed cost per call (~3 ms on llvmpipe, most of
+it the synchronous read-back, for any image up to 320 x 240).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from torch.utils.data import IterableDataset, get_worker_info  # noqa: E402
+
+from datagen.augment import IMAGE_SUFFIXES  # noqa: E402
+from datagen.labels import PRIMITIVE_ID, Labeler  # noqa: E402
+from datagen.textures import texture  # noqa: E402
+from evaluation import bop  # noqa: E402
+from evaluation.errors import project, transform  # noqa: E402
+from evaluation.geometry import primitive as P  # noqa: E402
+from evaluation.geometry.transforms import axis_angle_to_matrix  # noqa: E402
+from prima6d_common.errors import UserError  # noqa: E402
+
+from .config import DataConfig, OnlineConfig  # noqa: E402
+from .crop import crop_box, crop_image  # noqa: E402
+from .data import crop_item, keypoint_targets, load_augmenter  # noqa: E402
+
+__all__ = ["OnlineCrops", "Sheet", "SheetRenderer", "background_files", "random_rotations", "sheet_poses"]
+
+
+#: Candidate instances per render, and the free margin around each footprint (fraction of
+#: its size on every side, so that a crop rarely shows a neighbour).
+TRIES, MARGIN = 48, 0.15
+NEAR, FAR = 10.0, 10000.0  # mm: the clipping planes of the render
+
+
+class OnlineConfigError(UserError, ValueError):
+    """A value of ``data.online`` that cannot work (named in the message)."""
+
+
+def camera_matrix(cfg: OnlineConfig) -> np.ndarray:
+    """(3, 3) K of the sheet camera: fx = fy, principal point at the image centre (px)."""
+    return np.array([[cfg.fx, 0.0, cfg.width / 2], [0.0, cfg.fx, cfg.height / 2], [0.0, 0.0, 1.0]])
+
+
+def random_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
+    """(n, 3, 3) rotations uniform on SO(3) (normalized Gaussian quaternions)."""
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+    ], 1)
+
+
+def stable_rotations(rng: np.random.Generator, n: int, rests: np.ndarray, probs: np.ndarray,
+                     elevation: tuple[float, float]) -> np.ndarray:
+    """(n, 3, 3) model-to-camera rotations of an object resting on a table (``rests``
+    (k, 4, 4) stable poses, picked by ``probs``) seen from an elevation in ``elevation``
+    (deg), a random azimuth and a random in-plane roll of +-30 deg."""
+    out = np.empty((n, 3, 3))
+    for i in range(n):
+        rest = rests[rng.choice(len(rests), p=probs)][:3, :3]
+        yaw = axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), np.array([rng.uniform(0, 2 * np.pi)]))[0]
+        el = np.deg2rad(rng.uniform(*elevation))
+        # camera looking down at the table origin from elevation el: world z up -> camera
+        look = np.array([[1.0, 0.0, 0.0], [0.0, -np.sin(el), -np.cos(el)], [0.0, np.cos(el), -np.sin(el)]])
+        roll = axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), np.array([rng.uniform(-np.pi / 6, np.pi / 6)]))[0]
+        out[i] = roll @ look @ yaw @ rest
+    return out
+
+
+@dataclass
+class Sheet:
+    """One render: instance poses (R (n, 3, 3), t (n, 3) mm) in the camera K, the RGBA image
+    (H, W, 4) uint8 (colour premultiplied by alpha, alpha 0 off the objects) and the
+    primitive labels (3 axes, H, W) int32: 2 i on instance i's cube, 2 i + 1 on its bar, -1 elsewhere."""
+
+    R: np.ndarray
+    t: np.ndarray
+    K: np.ndarray
+    rgba: np.ndarray
+    prim_labels: np.ndarray
+    boxes: np.ndarray  # (n, 4) int (x, y, w, h): bbox of the projected model (BOP bbox_obj)
+
+
+def _footprint(points: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(4,) float (u0, v0, u1, v1) px: image bounds of model points (m, 3) at pose (R, t)."""
+    uv = project(transform(R, t, points), K)
+    return np.concatenate([uv.min(0), uv.max(0)])
+
+
+def sheet_poses(rng: np.random.Generator, cfg: OnlineConfig, extent: np.ndarray,
+                rotations: np.ndarray | None = None, tries: int = TRIES, margin: float = MARGIN
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Poses of one sheet, by dart throwing: ``tries`` candidates, each with its rotation
+    (``rotations[k]``, else uniform), a depth (camera z) uniform in ``cfg.distance`` and the
+    model origin at an image point uniform over the image. A candidate is kept when its footprint
+    (the image bounds of ``extent``, (k, 3) mm points bounding object and primitive, grown
+    by ``margin`` x its size on every side) lies inside the image and overlaps no kept one.
+
+    Returns (R (n, 3, 3), t (n, 3) mm), n >= 0 (0 when nothing fits).
+    """
+    K = camera_matrix(cfg)
+    Kinv = np.linalg.inv(K)
+    Rs = random_rotations(rng, tries) if rotations is None else rotations
+    z = rng.uniform(*cfg.distance, tries)
+    uv1 = np.stack([rng.uniform(0, cfg.width, tries), rng.uniform(0, cfg.height, tries), np.ones(tries)], 1)
+    ts = z[:, None] * (uv1 @ Kinv.T)
+    keep, taken = [], []
+    for k in range(tries):
+        if (extent @ Rs[k][2] + ts[k][2]).min() < NEAR:  # partly behind the near plane
+            continue
+        fp = _footprint(extent, Rs[k], ts[k], K)
+        g = margin * (fp[2:] - fp[:2])
+        fp = np.concatenate([fp[:2] - g, fp[2:] + g])
+        if fp[0] < 0 or fp[1] < 0 or fp[2] > cfg.width or fp[3] > cfg.height:
+            continue
+        if any(fp[0] < o[2] and o[0] < fp[2] and fp[1] < o[3] and o[1] < fp[3] for o in taken):
+            continue
+        taken.append(fp)
+        keep.append(k)
+    return Rs[keep].reshape(-1, 3, 3), ts[keep].reshape(-1, 3)
+
+
+def background_files(entries: list[str], dataset: Path, split: str) -> tuple[bool, list[Path]]:
+    """(use procedural textures, image files) of ``data.online.backgrounds``: ``textures``,
+    ``dataset`` (the RGB images of ``dataset``/``split``) or a folder of images.
+    OnlineConfigError for an unknown entry or a source without any image."""
+    use_textures, files = False, []
+    for e in entries:
+        if e == "textures":
+            use_textures = True
+            continue
+        if e == "dataset":
+            found = sorted(p for s in bop.list_scenes(dataset, split)
+                           for p in (bop.scene_dir(dataset, split, s) / "rgb").glob("*")
+                           if p.suffix.lower() in IMAGE_SUFFIXES) if bop.split_dir(dataset, split).is_dir() else []
+            where = f"{dataset}/{split}/*/rgb"
+        else:
+            d = Path(e)
+            if not d.is_dir():
+                raise OnlineConfigError(f"data.online.backgrounds: '{e}' is neither 'textures', 'dataset' nor a folder")
+            found = sorted(p for p in d.rglob("*") if p.suffix.lower() in IMAGE_SUFFIXES)
+            where = str(d)
+        if not found:
+            raise OnlineConfigError(f"data.online.backgrounds: '{e}' has no images ({where})")
+        files += found
+    return use_textures, files
+
+
+class SheetRenderer:
+    """Renders sheets of one object (pyrender for the RGBA, the label rasterizer for the
+    primitives). Create it in the process that uses it (a DataLoader worker): it holds an
+    EGL context."""
+
+    def __init__(self, mesh_path: Path, diameter: float, cfg: OnlineConfig) -> None:
+        import pyrender
+        import trimesh
+
+        self.cfg, self.diameter = cfg, diameter
+        self.K = camera_matrix(cfg)
+        self.tm = bop.load_model(mesh_path)
+        v = np.asarray(self.tm.vertices, np.float64)
+        self.hull = np.asarray(trimesh.convex.convex_hull(v).vertices) if len(v) > 64 else v
+        corners = np.concatenate([np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                                            for z in (lo[2], hi[2])]) for lo, hi in P.boxes(diameter)])
+        self.extent = np.concatenate([self.hull, corners])
+        self.rests: tuple[np.ndarray, np.ndarray] | None = None
+        if cfg.rotation == "stable":
+            from datagen.sampler import stable_poses
+            self.rests = stable_poses(v, np.asarray(self.tm.faces))
+        self.labeler = Labeler(cfg.width, cfg.height)
+        self.labeler.add_primitive(0, diameter)
+        colours = getattr(self.tm.visual, "vertex_colors", None)
+        self.has_colours = self.tm.visual.kind == "vertex" and colours is not None and len(np.unique(colours, axis=0)) > 1
+        self._pyrender = pyrender
+        self.renderer = pyrender.OffscreenRenderer(cfg.width, cfg.height)
+        self.scene = pyrender.Scene(bg_color=[0.0, 0.0, 0.0, 0.0])
+        cam = pyrender.IntrinsicsCamera(self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2],
+                                        znear=NEAR, zfar=FAR)
+        # pyrender's camera looks along its -z with y up: flipping y and z makes the world
+        # frame the OpenCV camera frame, so model and light poses are camera-frame poses
+        self.scene.add(cam, pose=np.diag([1.0, -1.0, -1.0, 1.0]))
+        # the model's vertex arrays, once; each render draws them instanced, one mesh per
+        # material group (in pyrender a draw call and its lighting set-up cost ~0.8 ms)
+        proto = pyrender.Mesh.from_trimesh(self.tm, smooth=False).primitives[0]
+        self._arrays = {"positions": proto.positions, "normals": proto.normals, "indices": proto.indices,
+                        "color_0": proto.color_0 if self.has_colours else None}
+        self._nodes: list = []
+        self._lights: list = []
+
+    def _material(self, rng: np.random.Generator):
+        """A material drawn from ``materials``: grey with a tint (as datagen's parts), or a
+        near-white tint multiplying the model's vertex colours."""
+        m = self.cfg.materials
+        g = rng.uniform(0.7, 1.0) if self.has_colours else rng.uniform(*m.grey)
+        colour = np.clip(g * (1 + rng.uniform(-m.tint, m.tint, 3)), 0, 1)
+        return self._pyrender.MetallicRoughnessMaterial(
+            baseColorFactor=np.r_[colour, 1.0], metallicFactor=float(rng.uniform(*m.metallic)),
+            roughnessFactor=float(rng.uniform(*m.roughness)))
+
+    def _set_scene(self, rng: np.random.Generator, R: np.ndarray, t: np.ndarray) -> None:
+        """Instances (in up to 3 material groups), lights and ambient of the next render."""
+        pr, c = self._pyrender, self.cfg
+        for node in self._nodes + self._lights:
+            self.scene.remove_node(node)
+        self._nodes, self._lights = [], []
+        poses = np.tile(np.eye(4), (len(R), 1, 1))
+        poses[:, :3, :3], poses[:, :3, 3] = R, t
+        for g in range(min(len(R), 3)):
+            prim = pr.Primitive(**self._arrays, material=self._material(rng), mode=pr.constants.GLTF.TRIANGLES,
+                                poses=poses[g::3])
+            self._nodes.append(self.scene.add(pr.Mesh([prim])))
+        for _ in range(int(rng.integers(c.lights[0], c.lights[1] + 1))):
+            # a direction into the scene from the camera's side (camera frame: z forward);
+            # pyrender's directional light shines along its node's -z axis
+            d = rng.normal(size=3)
+            d[2] = abs(d[2]) + 0.3
+            z_axis = -d / np.linalg.norm(d)
+            x_axis = np.cross([0.0, 1.0, 0.0], z_axis)
+            x_axis = x_axis / np.linalg.norm(x_axis) if np.linalg.norm(x_axis) > 1e-6 else np.array([1.0, 0, 0])
+            pose = np.eye(4)
+            pose[:3, :3] = np.stack([x_axis, np.cross(z_axis, x_axis), z_axis], 1)
+            tint = np.clip(1 + rng.uniform(-0.1, 0.1, 3), 0, None)
+            light = pr.DirectionalLight(color=tint, intensity=float(rng.uniform(*c.intensity)))
+            self._lights.append(self.scene.add(light, pose=pose))
+        self.scene.ambient_light = np.full(3, rng.uniform(*c.ambient))
+
+    def render(self, rng: np.random.Generator) -> Sheet:
+        """A new sheet of random poses (at least one instance). OnlineConfigError when the
+        object never fits the image, or renders nothing, at the configured distances."""
+        for _ in range(20):
+            rot = None
+            if self.rests is not None:
+                rot = stable_rotations(rng, TRIES, *self.rests, self.cfg.elevation)
+            R, t = sheet_poses(rng, self.cfg, self.extent, rot)
+            if len(R):
+                break
+        else:
+            raise OnlineConfigError(
+                f"data.online.distance: the object (footprint radius {np.linalg.norm(self.extent, axis=1).max():.0f} "
+                f"mm) does not fit a {self.cfg.width}x{self.cfg.height} image at {list(self.cfg.distance)} mm")
+        sheet = self.render_poses(rng, R, t)
+        if not sheet.rgba[..., 3].any():
+            raise OnlineConfigError(
+                f"data.online.distance: the object renders nothing at {list(self.cfg.distance)} mm "
+                f"(fx {self.cfg.fx} px; the far plane is at {FAR:.0f} mm)")
+        return sheet
+
+    def render_poses(self, rng: np.random.Generator, R: np.ndarray, t: np.ndarray) -> Sheet:
+        """The sheet of poses R (n, 3, 3), t (n, 3) mm, whose footprints must not overlap,
+        under random materials and lights from ``rng``."""
+        n = len(R)
+        self._set_scene(rng, R, t)
+        rgba, _ = self.renderer.render(self.scene, flags=self._pyrender.RenderFlags.RGBA)
+        labels = np.empty((3, self.cfg.height, self.cfg.width), np.int32)
+        base = PRIMITIVE_ID  # the primitive boxes of the Labeler's object 0
+        for a in range(3):
+            items = []
+            for k in range(n):
+                items += [(base, R[k], t[k]), (base + 1 + a, R[k], t[k])]
+            _, labels[a] = self.labeler.ren.render_instances(items, self.K)
+        boxes = np.empty((n, 4), int)
+        for k in range(n):
+            # the pixels whose centres (x + 0.5, y + 0.5) the projected model spans
+            fp = _footprint(self.hull, R[k], t[k], self.K)
+            x0, y0 = np.ceil(fp[:2] - 0.5).astype(int)
+            x1, y1 = np.floor(fp[2:] - 0.5).astype(int)
+            boxes[k] = (x0, y0, max(x1 - x0, 0), max(y1 - y0, 0))
+        return Sheet(R, t, self.K, np.ascontiguousarray(rgba), labels, boxes)
+
+    def primitive_crops(self, sheet: Sheet, k: int, box: np.ndarray, size: int) -> np.ndarray:
+        """(3, size, size, 3) uint8: ``crop_image`` of instance k's three primitive images
+        in ``box``, computed on the image window the box reads only."""
+        H, W = sheet.prim_labels.shape[1:]
+        u0, v0, side = (float(x) for x in box)
+        x0, y0 = max(0, int(np.floor(u0)) - 2), max(0, int(np.floor(v0)) - 2)
+        x1, y1 = min(W, int(np.ceil(u0 + side)) + 2), min(H, int(np.ceil(v0 + side)) + 2)
+        if x1 <= x0 or y1 <= y0:
+            return np.zeros((3, size, size, 3), np.uint8)
+        sub = np.array([u0 - x0, v0 - y0, side])
+        out = np.empty((3, size, size, 3), np.uint8)
+        for a in range(3):
+            lab = sheet.prim_labels[a, y0:y1, x0:x1]
+            im = np.zeros((*lab.shape, 3), np.uint8)
+            im[lab == 2 * k] = P.CUBE_COLOR
+            im[lab == 2 * k + 1] = P.COLORS[a]
+            out[a] = crop_image(im, sub, size)
+        return out
+
+    def close(self) -> None:
+        """Free the GL context (quietly at interpreter exit, when pyrender's imports fail)."""
+        try:
+            self.renderer.delete()
+        except Exception:
+            pass
+        self.labeler.close()
+
+
+class Backgrounds:
+    """Random (S, S, 3) uint8 background patches from procedural textures and/or image files."""
+
+    def __init__(self, use_textures: bool, files: list[Path], rng: np.random.Generator, pool: int = 32) -> None:
+        self.files = files
+        self.textures = []
+        if use_textures:
+            for _ in range(pool):
+                lin = texture(rng, 128)
+                self.textures.append(np.clip(255 * lin ** (1 / 2.2), 0, 255).astype(np.uint8))
+        self._cache: dict[int, np.ndarray] = {}
+
+    def _image(self, i: int) -> np.ndarray:
+        if i not in self._cache:
+            if len(self._cache) >= 64:
+                self._cache.pop(next(iter(self._cache)))
+            self._cache[i] = bop.read_rgb(self.files[i])
+        return self._cache[i]
+
+    def patch(self, rng: np.random.Generator, size: int) -> np.ndarray:
+        n_tex, n_img = len(self.textures), len(self.files)
+        k = int(rng.integers(n_tex + (n_tex if n_img else 0))) if n_tex else -1
+        src = self.textures[k] if 0 <= k < n_tex else self._image(int(rng.integers(n_img)))
+        h, w = src.shape[:2]
+        side = int(rng.uniform(0.25, 1.0) * min(h, w))
+        side = max(side, 8)
+        y, x = int(rng.integers(0, h - side + 1)), int(rng.integers(0, w - side + 1))
+        return cv2.resize(src[y:y + side, x:x + side], (size, size), interpolation=cv2.INTER_AREA)
+
+
+class OnlineCrops(IterableDataset):
+    """An endless stream of rendered training crops of one object; items as
+    :class:`model.data.CropDataset`'s: ``crop`` (3, S, S) float32 RGB in [0, 1],
+    ``primitives`` (3 axes, 3, S, S) float32 in [0, 1], ``keypoints`` (3, 14, 2) float32
+    crop px, ``box`` (3,) float64 (u0, v0, side) px in the sheet (camera
+    :func:`camera_matrix`), ``index`` a running count, ``R`` (3, 3) and ``t`` (3,) mm the
+    pose.
+
+    Randomness comes from (seed, start, worker id) only; ``start`` (the first epoch of a
+    run, or of its resumption) makes a resumed run see new samples. The renderers are made
+    on first iteration, in the worker process.
+    """
+
+    def __init__(self, dataset: str | Path, split: str, obj_id: int, cfg: DataConfig, seed: int = 0,
+                 start: int = 0) -> None:
+        self.dataset, self.split, self.obj_id = Path(dataset), split, obj_id
+        self.cfg, self.seed, self.start = cfg, seed, start
+        mdir = bop.models_dir(dataset)
+        info = bop.read_models_info(mdir / "models_info.json")
+        if obj_id not in info:
+            raise KeyError(f"{mdir / 'models_info.json'}: unknown object id {obj_id}")
+        self.diameter = info[obj_id].diameter
+        self.mesh_path = bop.model_path(mdir, obj_id)
+        if not self.mesh_path.is_file():
+            raise bop.FormatError(self.mesh_path, None, f"model file of object {obj_id} not found")
+        self.use_textures, self.files = background_files(cfg.online.backgrounds, self.dataset, split)
+        load_augmenter(cfg.augment)  # fail here, not in a worker, on a bad augmentation config
+
+    def __iter__(self) -> Iterator[dict[str, torch.Tensor]]:
+        info = get_worker_info()
+        wid = 0 if info is None else info.id
+        rng = np.random.default_rng([self.seed, self.start, wid, 7001])
+        ren = SheetRenderer(self.mesh_path, self.diameter, self.cfg.online)
+        bgs = Backgrounds(self.use_textures, self.files, rng)
+        augment = load_augmenter(self.cfg.augment)
+        count = 0
+        try:
+            while True:
+                sheet = ren.render(rng)
+                for k in range(len(sheet.R)):
+                    yield self._item(ren, sheet, k, rng, bgs, augment, count)
+                    count += 1
+        finally:
+            ren.close()
+
+    def _item(self, ren: SheetRenderer, sheet: Sheet, k: int, rng: np.random.Generator, bgs: Backgrounds,
+              augment, count: int) -> dict[str, torch.Tensor]:
+        c, S = self.cfg, self.cfg.crop_size
+        box = crop_box(sheet.boxes[k], c.box_scale, rng, c.shift, c.zoom)
+        rgba = crop_image(sheet.rgba, box, S).astype(np.float32)
+        alpha = rgba[..., 3:] / 255.0
+        bg = bgs.patch(rng, S).astype(np.float32)
+        rgb = np.clip(rgba[..., :3] + (1.0 - alpha) * bg, 0, 255).round().astype(np.uint8)
+        if augment is not None:
+            rgb = augment(rgb, alpha[..., 0] > 0.5, rng)
+        prims = ren.primitive_crops(sheet, k, box, S)
+        kp = keypoint_targets(sheet.R[k], sheet.t[k], sheet.K, self.diameter, box, S)
+        return {**crop_item(rgb, prims, kp, box, count),
+                "R": torch.from_numpy(sheet.R[k]), "t": torch.from_numpy(sheet.t[k])}

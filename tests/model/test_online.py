@@ -1,0 +1,223 @@
+"""The on-the-fly crop source (``data.source: online``): exact targets, sampling properties,
+determinism, training through it, and one-line errors for bad input."""
+
+from __future__ import annotations
+
+import itertools
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from datagen.objects import sets
+from evaluation import bop
+from evaluation.geometry.primitive import keypoints_3d
+from model.config import ConfigError, load_config
+from model.crop import crop_box, crop_image
+from model.data import CropDataset, keypoint_targets
+from model.online import (
+    OnlineConfigError,
+    OnlineCrops,
+    SheetRenderer,
+    random_rotations,
+    sheet_poses,
+)
+from tests.cli import run
+
+from .conftest import REPO
+
+TINY = REPO / "configs" / "model" / "tiny.yaml"
+BUILTIN = sets.builtin_root()
+
+
+def _grow(mask: np.ndarray) -> np.ndarray:
+    """The mask dilated by one pixel (8-neighbourhood)."""
+    return cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+
+
+def assert_within_one_pixel(a: np.ndarray, b: np.ndarray) -> None:
+    """Every pixel of each mask lies within one pixel of the other mask."""
+    assert a.any() and b.any()
+    assert not (a & ~_grow(b)).any() and not (b & ~_grow(a)).any()
+
+
+def _online_cfg(**over):
+    return load_config(TINY, **{"data.source": "online", "data.online.backgrounds": ["textures"], **over}).data
+
+
+def test_random_rotations_are_rotations_with_the_haar_mean():
+    R = random_rotations(np.random.default_rng(0), 20000)
+    assert np.allclose(R @ R.transpose(0, 2, 1), np.eye(3), atol=1e-12)
+    assert np.allclose(np.linalg.det(R), 1.0)
+    # uniform on SO(3): E[R] = 0 (each entry is a mean-zero cosine); 4 sigma of 1/sqrt(3n)
+    assert np.abs(R.mean(0)).max() < 4 / np.sqrt(3 * len(R))
+    # and the rotation angle has density (1 - cos w) / pi: E[cos w] = -1/2, i.e. E[trace] = 0
+    assert abs(np.trace(R, axis1=1, axis2=2).mean()) < 0.05
+
+
+def test_sheet_poses_keep_footprints_apart_inside_the_image_and_at_the_distances():
+    cfg = _online_cfg().online
+    v = bop.load_model(bop.model_path(bop.models_dir(BUILTIN), 10)).vertices
+    from evaluation.errors import project, transform
+    from model.online import camera_matrix
+
+    K = camera_matrix(cfg)
+    R, t = sheet_poses(np.random.default_rng(3), cfg, v, margin=0.0)
+    assert len(R) >= 3
+    assert (t[:, 2] >= cfg.distance[0]).all() and (t[:, 2] <= cfg.distance[1]).all()
+    boxes = [np.r_[uv.min(0), uv.max(0)] for uv in (project(transform(R[k], t[k], v), K) for k in range(len(R)))]
+    for b in boxes:
+        assert b[0] >= 0 and b[1] >= 0 and b[2] <= cfg.width and b[3] <= cfg.height
+    for a, b in itertools.combinations(boxes, 2):
+        assert a[2] <= b[0] or b[2] <= a[0] or a[3] <= b[1] or b[3] <= a[1]
+
+
+@pytest.fixture(scope="module")
+def online_like_dataset(crop_set):
+    """The renderer set to the camera of the rendered test set, and that set's instances."""
+    cam = next(iter(bop.read_scene_camera(bop.scene_dir(crop_set, "train_pbr", 0) / "scene_camera.json").values()))
+    w, h = bop.image_size(crop_set, "train_pbr", 0, 0)
+    K = cam.K
+    assert K[0, 0] == K[1, 1] and K[0, 2] == w / 2 and K[1, 2] == h / 2  # the sheet camera's form
+    cfg = _online_cfg(**{"data.online.width": w, "data.online.height": h, "data.online.fx": float(K[0, 0])})
+    ds = CropDataset(crop_set, "train_pbr", 10, cfg, train=False)
+    ren = SheetRenderer(bop.model_path(bop.models_dir(crop_set), 10), ds.diameter, cfg.online)
+    yield ren, ds
+    ren.close()
+
+
+def test_primitives_and_silhouette_agree_with_datagen_render_for_the_same_pose(online_like_dataset):
+    """datagen render's primitive images and visible mask of an instance vs the online
+    source's for the same pose and camera, both cropped with the same box."""
+    ren, ds = online_like_dataset
+    checked = 0
+    for i, inst in enumerate(ds.instances):
+        if inst.visib_fract < 0.99:  # the online instance is never occluded
+            continue
+        sheet = ren.render_poses(np.random.default_rng(i), inst.R[None], inst.t[None])
+        box = crop_box(inst.bbox_visib, 1.2)
+        S = 64
+        ours = ren.primitive_crops(sheet, 0, box, S)
+        theirs = [crop_image(bop.read_primitive(bop.image_path(inst.scene, f"primitive_{a}", inst.im_id,
+                                                                 inst.gt_id)), box, S) for a in "xyz"]
+        for a in range(3):
+            assert_within_one_pixel(ours[a].max(-1) > 127, theirs[a].max(-1) > 127)
+        mask = bop.read_mask(bop.image_path(inst.scene, "mask_visib", inst.im_id, inst.gt_id))
+        alpha = sheet.rgba[..., 3] > 127
+        assert_within_one_pixel(alpha, mask)  # pyrender's pixel grid is the rasterizer's
+        x, y, w, h = inst.bbox_visib
+        assert np.abs(np.array(sheet.boxes[0]) - [x, y, w, h]).max() <= 1
+        checked += 1
+    assert checked >= 2
+
+
+def test_keypoints_bound_the_primitive_as_its_projected_box():
+    """The bar and cube of axis a form the box [-15, 105] x [-15, 15]^2 u, whose silhouette
+    is the convex hull of its 8 projected corners: 4 cube corners (keypoints 1-8 on the
+    -a side) and the 4 tip-face corners (keypoints 10-13)."""
+    from matplotlib.path import Path as Polygon
+
+    cfg = _online_cfg()
+    crops = OnlineCrops(BUILTIN, "train_pbr", 10, cfg.model_copy(update={"augment": None}), seed=1)
+    kp3 = keypoints_3d(1.0)
+    checked = 0
+    for item in itertools.islice(iter(crops), 12):
+        prims, kp = item["primitives"].numpy(), item["keypoints"].numpy()
+        S = prims.shape[-1]
+        centres = np.stack(np.meshgrid(np.arange(S) + 0.5, np.arange(S) + 0.5), -1).reshape(-1, 2)
+        for a in range(3):
+            corners = [k for k in range(1, 9) if kp3[a, k, a] < 0] + [10, 11, 12, 13]
+            pts = kp[a, corners]
+            hull = pts[cv2.convexHull(pts.astype(np.float32), returnPoints=False).ravel()]
+            inside = Polygon(hull).contains_points(centres).reshape(S, S)  # pixel (x, y) samples (x + .5, y + .5)
+            if inside.sum() < 4:
+                continue
+            assert_within_one_pixel(inside, prims[a].max(0) > 0.5)
+            checked += 1
+    assert checked >= 20
+
+
+def test_the_stream_is_deterministic_and_a_resumed_run_sees_new_crops():
+    cfg = _online_cfg()
+
+    def first(start: int):
+        return next(iter(OnlineCrops(BUILTIN, "train_pbr", 5, cfg, seed=2, start=start)))
+
+    a, b, c = first(0), first(0), first(1)
+    assert all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in ("crop", "primitives", "keypoints"))
+    assert not np.allclose(a["keypoints"].numpy(), c["keypoints"].numpy())
+    assert a["crop"].shape == (3, 64, 64) and a["primitives"].shape == (3, 3, 64, 64)
+    assert a["keypoints"].shape == (3, 14, 2)
+
+
+def test_keypoint_targets_match_the_crop_camera():
+    """An online crop's keypoints are the pose's projection through the crop box."""
+    cfg = _online_cfg()
+    ren = SheetRenderer(bop.model_path(bop.models_dir(BUILTIN), 10), 110.0, cfg.online)
+    try:
+        sheet = ren.render(np.random.default_rng(0))
+    finally:
+        ren.close()
+    box = crop_box(sheet.boxes[0], 1.2)
+    kp = keypoint_targets(sheet.R[0], sheet.t[0], sheet.K, 110.0, box, 64)
+    # by hand: the cube centre (keypoint 0) is the model origin, at t
+    u = sheet.K @ sheet.t[0]
+    expected = (u[:2] / u[2] - box[:2]) * 64 / box[2]
+    assert np.allclose(kp[:, 0], expected)
+
+
+def test_training_from_the_online_source_and_from_a_mix(crop_set, tmp_path):
+    from model.predict import load_pose_nets, predict
+    from model.train import load_checkpoint, train
+
+    for source in ("online", "mix"):
+        out = tmp_path / f"run-{source}"
+        cfg = load_config(TINY, **{"data.source": source, "data.online.epoch_size": 8, "train.batch_size": 4,
+                                   "train.max_samples": 4, "train.epochs": 2, "seg.enabled": False,
+                                   "train.calibrate": 8 if source == "online" else 0})
+        train(crop_set, "train_pbr", [10], cfg, out, device="cpu")
+        log = (out / "obj_000010" / "log.csv").read_text().splitlines()
+        assert (out / "obj_000010" / "model.pt").is_file() and len(log) == 1 + cfg.train.epochs
+        meta = json.loads((out / "run.json").read_text())
+        assert meta["config"]["data"]["source"] == source
+    # the calibrated threshold is stored with the weights and is predict's default
+    cal = json.loads((tmp_path / "run-online" / "obj_000010" / "calibration.json").read_text())
+    stored = load_checkpoint(tmp_path / "run-online" / "obj_000010" / "model.pt")["sigma_o"]
+    assert cal["n"] == 8 and len(cal["candidates"]) >= 2
+    assert stored == (float("inf") if cal["sigma_o"] is None else cal["sigma_o"])
+    assert load_pose_nets(tmp_path / "run-online")[10].sigma_o == stored
+    s = predict(crop_set, "train_pbr", tmp_path / "run-online", tmp_path / "p_ds-train_pbr.csv", device="cpu",
+                obj_ids=[10], scene_ids=[0])
+    assert s["sigma_o"] == {10: stored}
+    assert load_pose_nets(tmp_path / "run-mix")[10].sigma_o is None  # not calibrated: predict uses 0.4
+    s = predict(crop_set, "train_pbr", tmp_path / "run-mix", tmp_path / "q_ds-train_pbr.csv", device="cpu",
+                obj_ids=[10], scene_ids=[0])
+    assert s["sigma_o"] == {10: 0.4}
+
+
+def test_bad_input_gives_one_line_naming_the_value(crop_set, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("data: {source: disk}\n")
+    with pytest.raises(ConfigError, match="disk"):
+        load_config(bad)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(OnlineConfigError, match="has no images"):
+        OnlineCrops(crop_set, "train_pbr", 10, _online_cfg(**{"data.online.backgrounds": [str(empty)]}))
+    with pytest.raises(KeyError, match="unknown object id 99"):
+        OnlineCrops(crop_set, "train_pbr", 99, _online_cfg())
+    far = _online_cfg(**{"data.online.distance": [20000.0, 30000.0]})
+    with pytest.raises(OnlineConfigError, match="renders nothing"):
+        next(iter(OnlineCrops(crop_set, "train_pbr", 10, far)))
+    near = _online_cfg(**{"data.online.distance": [30.0, 40.0]})
+    with pytest.raises(OnlineConfigError, match="does not fit"):
+        next(iter(OnlineCrops(crop_set, "train_pbr", 10, near)))
+    # through the command line: one line, exit 2
+    cfg = tmp_path / "online-empty.yaml"
+    cfg.write_text(TINY.read_text().replace("workers: 0}", f"workers: 0, source: online, "
+                                                           f"online: {{backgrounds: [{empty}]}}}}"))
+    for args, needle in ((["--config", cfg], "has no images"), (["--config", bad], "disk")):
+        r = run("model", "train", "--data", crop_set, "--objects", "10", "--no-segnet", "--out", tmp_path / "r",
+                *args)
+        assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
