@@ -103,12 +103,10 @@ def main() -> None:
     objects = {}
     for o in cfg.objects:
         c = calib[o]
-        recs = [r for r in c.get("estimates", [])]
-        kp = np.array([r["keypoint_error_px"] for r in recs], float).reshape(-1, 3)
-        ck = torch.load(run / f"obj_{o:06d}" / "model.pt", map_location="cpu", weights_only=False)
+        kp = np.array([r["keypoint_error_px"] for r in c.get("estimates", [])], float).reshape(-1, 3)
+        cal = json.loads((run / f"obj_{o:06d}" / "calibration.json").read_text())
         objects[o] = {
-            "train_minutes": train_minutes(run, o),
-            "sigma_o": None if ck.get("sigma_o") is None or not np.isfinite(ck["sigma_o"]) else ck["sigma_o"],
+            "train_minutes": train_minutes(run, o), "sigma_o": cal["sigma_o"],  # null = every axis
             "ssim": primitive_ssim(data, run, o),
             "kp_median_px": [float(np.median(kp[:, a])) if len(kp) else None for a in range(3)],
             "spearman_kp": [None if s is None else s["rho"] for s in c.get("spearman_keypoint", [None] * 3)],

@@ -43,12 +43,12 @@ import torch  # noqa: E402
 from torch.utils.data import IterableDataset, get_worker_info  # noqa: E402
 
 from datagen.augment import IMAGE_SUFFIXES  # noqa: E402
-from datagen.labels import PRIMITIVE_ID, Labeler  # noqa: E402
+from datagen.labels import PRIMITIVE_ID, Labeler, box_mesh  # noqa: E402
+from datagen.sampler import look_at, rot_z, stable_poses  # noqa: E402
 from datagen.textures import texture  # noqa: E402
 from evaluation import bop  # noqa: E402
-from evaluation.errors import project, transform  # noqa: E402
+from evaluation.errors import hull_points, project, transform  # noqa: E402
 from evaluation.geometry import primitive as P  # noqa: E402
-from evaluation.geometry.transforms import axis_angle_to_matrix  # noqa: E402
 from prima6d_common.errors import UserError  # noqa: E402
 
 from .config import DataConfig, OnlineConfig  # noqa: E402
@@ -93,12 +93,10 @@ def stable_rotations(rng: np.random.Generator, n: int, rests: np.ndarray, probs:
     out = np.empty((n, 3, 3))
     for i in range(n):
         rest = rests[rng.choice(len(rests), p=probs)][:3, :3]
-        yaw = axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), np.array([rng.uniform(0, 2 * np.pi)]))[0]
+        yaw = rot_z(rng.uniform(0, 2 * np.pi))
         el = np.deg2rad(rng.uniform(*elevation))
-        # camera looking down at the table origin from elevation el: world z up -> camera
-        look = np.array([[1.0, 0.0, 0.0], [0.0, -np.sin(el), -np.cos(el)], [0.0, np.cos(el), -np.sin(el)]])
-        roll = axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), np.array([rng.uniform(-np.pi / 6, np.pi / 6)]))[0]
-        out[i] = roll @ look @ yaw @ rest
+        look, _ = look_at(np.array([0.0, -np.cos(el), np.sin(el)]), np.zeros(3))  # world (z up) -> camera
+        out[i] = rot_z(rng.uniform(-np.pi / 6, np.pi / 6)) @ look @ yaw @ rest
     return out
 
 
@@ -188,20 +186,15 @@ class SheetRenderer:
 
     def __init__(self, mesh_path: Path, diameter: float, cfg: OnlineConfig) -> None:
         import pyrender
-        import trimesh
 
         self.cfg, self.diameter = cfg, diameter
         self.K = camera_matrix(cfg)
         self.tm = bop.load_model(mesh_path)
         v = np.asarray(self.tm.vertices, np.float64)
-        self.hull = np.asarray(trimesh.convex.convex_hull(v).vertices) if len(v) > 64 else v
-        corners = np.concatenate([np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
-                                            for z in (lo[2], hi[2])]) for lo, hi in P.boxes(diameter)])
+        self.hull = hull_points(v)
+        corners = np.concatenate([box_mesh(lo, hi)[0] for lo, hi in P.boxes(diameter)])
         self.extent = np.concatenate([self.hull, corners])
-        self.rests: tuple[np.ndarray, np.ndarray] | None = None
-        if cfg.rotation == "stable":
-            from datagen.sampler import stable_poses
-            self.rests = stable_poses(v, np.asarray(self.tm.faces))
+        self.rests = stable_poses(v, np.asarray(self.tm.faces)) if cfg.rotation == "stable" else None
         self.labeler = Labeler(cfg.width, cfg.height)
         self.labeler.add_primitive(0, diameter)
         colours = getattr(self.tm.visual, "vertex_colors", None)
