@@ -407,6 +407,9 @@ def train(dataset: str | Path, split: str, obj_ids: list[int], cfg: ModelConfig,
     if rank == 0:
         clean_stale(run, recursive=True)  # temporaries of a killed earlier run
     dev = resolve_device(device, local)
+    if cfg.data.source != "dataset":  # a bad background source fails before run.json exists
+        from .online import background_files
+        background_files(cfg.data.online.backgrounds, dataset, split)
     meta = init_run(run, dataset, split, obj_ids, cfg, resume) if rank == 0 else None
     _barrier()
     for o in obj_ids:

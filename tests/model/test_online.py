@@ -221,3 +221,4 @@ def test_bad_input_gives_one_line_naming_the_value(crop_set, tmp_path):
         r = run("model", "train", "--data", crop_set, "--objects", "10", "--no-segnet", "--out", tmp_path / "r",
                 *args)
         assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+        assert not (tmp_path / "r" / "run.json").exists()  # nothing half-written
