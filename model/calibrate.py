@@ -12,9 +12,16 @@ network's own scale. The threshold is therefore chosen where it matters, on pose
    with a seed training never uses, the training augmentation included);
 2. the network's keypoints and sigmas; keypoints mapped to the render's image;
 3. for each candidate (the 5 %, 10 %, ..., 100 % quantiles of all per-axis sigmas, and
-   infinity = every axis): Algorithm 1 + PnP per crop, correct when ADD(-S) < 0.1 d (ADD-S
-   for objects with symmetries, as BOP does);
-4. sigma_o = the candidate with the most correct poses (ties: the larger one).
+   infinity = every axis): Algorithm 1 + PnP per crop, scored as BOP19 scores an image
+   with one instance: the fraction of the MSSD thresholds (0.05..0.50 d) and of the MSPD
+   thresholds (5..50 px x 640 / width) the pose passes, averaged (a crop without pose
+   scores 0); the score of a candidate is the mean over the crops, the held-out
+   (AR_mssd + AR_mspd) / 2;
+4. sigma_o = the candidate with the highest score (ties: the larger one).
+
+Why that score: it is what the benchmarks report (AR without VSD, which needs depth), and
+it grades every pose, where a single cut such as ADD(-S) < 0.1 d counts none of a
+CPU-trained network's hex-nut poses (0 of 256) and cannot rank thresholds.
 
 ``model train`` runs this after the last epoch (``train.calibrate`` crops, 0 = off) and
 writes the result into ``model.pt`` (``sigma_o``) and ``RUN/obj_OBJID/calibration.json``;
@@ -30,8 +37,10 @@ import numpy as np
 import torch
 
 from evaluation import bop
-from evaluation.errors import add_or_adds
+from evaluation.bop19 import MSPD_THS, MSSD_THS
+from evaluation.errors import hull_points, mspd, mssd
 from evaluation.geometry.primitive import select_keypoints, solve_pnp
+from evaluation.geometry.symmetry import symmetry_transforms
 
 from .config import DataConfig
 from .crop import to_image
@@ -50,10 +59,24 @@ def candidates(sigma: np.ndarray) -> list[float]:
     return sorted({float(q) for q in qs} | {float("inf")})
 
 
-def pose_correct(R: np.ndarray, t: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, pts: np.ndarray,
-                 diameter: float, symmetric: bool) -> bool:
-    """ADD (or ADD-S when ``symmetric``) below 0.1 x diameter."""
-    return float(add_or_adds(R, t, R_g, t_g, pts, symmetric)) < 0.1 * diameter
+def pose_score(R: np.ndarray, t: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, K: np.ndarray, pts: np.ndarray,
+               hull: np.ndarray, sym_R: np.ndarray, sym_t: np.ndarray, diameter: float, width: int
+               ) -> tuple[float, float]:
+    """The fractions of the BOP19 MSSD and MSPD thresholds one pose passes (strictly below).
+
+    Args:
+        R, t: (3, 3), (3,) mm estimate; R_g, t_g the GT pose.
+        K: (3, 3) camera; pts: (n, 3) mm model points (MSPD), hull: their convex hull's
+            vertices (MSSD, exact there); sym_R (S, 3, 3), sym_t (S, 3) the
+            symmetry transforms (identity included); diameter mm; width px of the image.
+
+    Returns:
+        (fraction of MSSD thresholds 0.05..0.50 x diameter, fraction of MSPD thresholds
+        5..50 px x 640 / width).
+    """
+    e_ssd = mssd(R, t, R_g, t_g, hull, sym_R, sym_t, diameter=diameter, convex_hull=False)
+    e_spd = mspd(R, t, R_g, t_g, K, pts, sym_R, sym_t) * 640.0 / width
+    return float(np.mean(e_ssd < MSSD_THS * diameter)), float(np.mean(e_spd < MSPD_THS))
 
 
 @torch.no_grad()
@@ -61,8 +84,9 @@ def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: D
               seed: int = 0, device: torch.device | str = "cpu") -> dict:
     """Choose sigma_o for one object's network (see the module docstring).
 
-    Returns ``{"sigma_o", "n", "correct" (at sigma_o), "correct_all_axes" (at infinity),
-    "candidates": [{"sigma_o", "correct", "estimates"}]}``; counts out of ``n`` crops.
+    Returns ``{"sigma_o", "n", "score" (at sigma_o), "score_all_axes" (at infinity),
+    "candidates": [{"sigma_o", "estimates", "score", "ar_mssd", "ar_mspd"}]}``: estimates
+    out of ``n`` crops, scores in [0, 1].
     """
     from .online import OnlineCrops, camera_matrix
 
@@ -71,8 +95,9 @@ def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: D
     K = camera_matrix(cfg.online)
     mdir = bop.models_dir(dataset)
     info = bop.read_models_info(mdir / "models_info.json")[obj_id]
-    symmetric = bool(len(info.symmetries_discrete) or len(info.symmetries_continuous))
+    sym_R, sym_t = symmetry_transforms(info)
     pts = np.asarray(bop.load_model(bop.model_path(bop.models_dir(dataset, eval_models=True), obj_id)).vertices)
+    hull = hull_points(pts)
     was_training = net.training
     net.eval()
     kps, sigmas = [], []
@@ -87,15 +112,19 @@ def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: D
     kp_img = [to_image(kp[j], items[j]["box"].numpy(), size) for j in range(len(items))]
     rows = []
     for s_o in candidates(sigma):
-        correct = estimates = 0
+        estimates, f_ssd, f_spd = 0, 0.0, 0.0
         for j, it in enumerate(items):
             sel = select_keypoints(kp_img[j], sigma[j], s_o, info.diameter)
             pose = None if sel is None else solve_pnp(sel[0], sel[1], K)
             if pose is None:
                 continue
             estimates += 1
-            correct += pose_correct(*pose, it["R"].numpy(), it["t"].numpy(), pts, info.diameter, symmetric)
-        rows.append({"sigma_o": s_o, "correct": correct, "estimates": estimates})
-    best = max(rows, key=lambda r: (r["correct"], r["sigma_o"]))
-    return {"sigma_o": best["sigma_o"], "n": len(items), "correct": best["correct"],
-            "correct_all_axes": rows[-1]["correct"], "candidates": rows}
+            a, b = pose_score(*pose, it["R"].numpy(), it["t"].numpy(), K, pts, hull, sym_R, sym_t, info.diameter,
+                              cfg.online.width)
+            f_ssd, f_spd = f_ssd + a, f_spd + b
+        n_items = max(len(items), 1)
+        rows.append({"sigma_o": s_o, "estimates": estimates, "score": (f_ssd + f_spd) / (2 * n_items),
+                     "ar_mssd": f_ssd / n_items, "ar_mspd": f_spd / n_items})
+    best = max(rows, key=lambda r: (r["score"], r["sigma_o"]))
+    return {"sigma_o": best["sigma_o"], "n": len(items), "score": best["score"],
+            "score_all_axes": rows[-1]["score"], "candidates": rows}

@@ -34,6 +34,10 @@ class OnlineConfig(StrictConfig):
     distance: Range = (350.0, 700.0)  # mm, depth (camera z) of the model origin
     rotation: Literal["uniform", "stable"] = "uniform"  # uniform on SO(3), or stable poses seen from above
     elevation: Range = (20.0, 85.0)  # deg, camera elevation over the resting object (rotation: stable)
+    # Symmetric objects: "canonical" renders each sampled pose as the representative of its
+    # symmetry class that faces the camera (evaluation.geometry.symmetry.canonical_rotations),
+    # so primitive and keypoint targets follow from the crop; "raw" keeps the sampled rotation.
+    symmetry: Literal["canonical", "raw"] = "canonical"
     lights: tuple[int, int] = (1, 3)  # directional lights per render
     intensity: Range = (1.0, 5.0)  # W/m^2 per light (pyrender)
     ambient: Range = (0.05, 0.4)  # ambient light, linear RGB

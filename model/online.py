@@ -49,6 +49,7 @@ from datagen.textures import texture  # noqa: E402
 from evaluation import bop  # noqa: E402
 from evaluation.errors import hull_points, project, transform  # noqa: E402
 from evaluation.geometry import primitive as P  # noqa: E402
+from evaluation.geometry.symmetry import canonical_rotations, symmetry_transforms  # noqa: E402
 from prima6d_common.errors import UserError  # noqa: E402
 
 from .config import DataConfig, OnlineConfig  # noqa: E402
@@ -121,13 +122,16 @@ def _footprint(points: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray) 
 
 
 def sheet_poses(rng: np.random.Generator, cfg: OnlineConfig, extent: np.ndarray,
-                rotations: np.ndarray | None = None, tries: int = TRIES, margin: float = MARGIN
-                ) -> tuple[np.ndarray, np.ndarray]:
+                rotations: np.ndarray | None = None, tries: int = TRIES, margin: float = MARGIN,
+                symmetries: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Poses of one sheet, by dart throwing: ``tries`` candidates, each with its rotation
     (``rotations[k]``, else uniform), a depth (camera z) uniform in ``cfg.distance`` and the
     model origin at an image point uniform over the image. A candidate is kept when its footprint
     (the image bounds of ``extent``, (k, 3) mm points bounding object and primitive, grown
     by ``margin`` x its size on every side) lies inside the image and overlaps no kept one.
+    With ``symmetries`` (m, 3, 3), each rotation is first replaced by the representative
+    of its symmetry class (``canonical_rotations`` at its translation): the same object
+    surface, targets that the crop determines.
 
     Returns (R (n, 3, 3), t (n, 3) mm), n >= 0 (0 when nothing fits).
     """
@@ -137,6 +141,8 @@ def sheet_poses(rng: np.random.Generator, cfg: OnlineConfig, extent: np.ndarray,
     z = rng.uniform(*cfg.distance, tries)
     uv1 = np.stack([rng.uniform(0, cfg.width, tries), rng.uniform(0, cfg.height, tries), np.ones(tries)], 1)
     ts = z[:, None] * (uv1 @ Kinv.T)
+    if symmetries is not None:
+        Rs = canonical_rotations(Rs, symmetries, ts)
     keep, taken = [], []
     for k in range(tries):
         if (extent @ Rs[k][2] + ts[k][2]).min() < NEAR:  # partly behind the near plane
@@ -184,10 +190,11 @@ class SheetRenderer:
     primitives). Create it in the process that uses it (a DataLoader worker): it holds an
     EGL context."""
 
-    def __init__(self, mesh_path: Path, diameter: float, cfg: OnlineConfig) -> None:
+    def __init__(self, mesh_path: Path, diameter: float, cfg: OnlineConfig,
+                 symmetries: np.ndarray | None = None) -> None:
         import pyrender
 
-        self.cfg, self.diameter = cfg, diameter
+        self.cfg, self.diameter, self.symmetries = cfg, diameter, symmetries
         self.K = camera_matrix(cfg)
         self.tm = bop.load_model(mesh_path)
         v = np.asarray(self.tm.vertices, np.float64)
@@ -259,7 +266,7 @@ class SheetRenderer:
             rot = None
             if self.rests is not None:
                 rot = stable_rotations(rng, TRIES, *self.rests, self.cfg.elevation)
-            R, t = sheet_poses(rng, self.cfg, self.extent, rot)
+            R, t = sheet_poses(rng, self.cfg, self.extent, rot, symmetries=self.symmetries)
             if len(R):
                 break
         else:
@@ -375,6 +382,9 @@ class OnlineCrops(IterableDataset):
         if obj_id not in info:
             raise KeyError(f"{mdir / 'models_info.json'}: unknown object id {obj_id}")
         self.diameter = info[obj_id].diameter
+        self.symmetries = None
+        if cfg.online.symmetry == "canonical" and info[obj_id].is_symmetric:
+            self.symmetries = symmetry_transforms(info[obj_id])[0]
         self.mesh_path = bop.model_path(mdir, obj_id)
         if not self.mesh_path.is_file():
             raise bop.FormatError(self.mesh_path, None, f"model file of object {obj_id} not found")
@@ -385,7 +395,7 @@ class OnlineCrops(IterableDataset):
         info = get_worker_info()
         wid = 0 if info is None else info.id
         rng = np.random.default_rng([self.seed, self.start, wid, 7001])
-        ren = SheetRenderer(self.mesh_path, self.diameter, self.cfg.online)
+        ren = SheetRenderer(self.mesh_path, self.diameter, self.cfg.online, self.symmetries)
         bgs = Backgrounds(self.use_textures, self.files, rng)
         augment = load_augmenter(self.cfg.augment)
         count = 0

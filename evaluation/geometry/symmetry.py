@@ -60,3 +60,41 @@ def symmetry_class(info: ModelInfo) -> str:
     ang = ang[ang > 1e-6]
     fold = int(round(2.0 * math.pi / ang.min())) if len(ang) else 1
     return f"discrete {fold}-fold ({n_disc + 1} poses)"
+
+
+def canonical_rotations(R: np.ndarray, sym_R: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
+    """The representative of each pose's symmetry class that is closest to facing the camera.
+
+    Of the equivalent rotations R S_k (S_k the rotations of :func:`symmetry_transforms`,
+    identity included), the one with the largest trace(Q^T R S_k), i.e. the smallest angle
+    to Q: Q is the identity, or with ``t`` the rotation turning the camera's z axis onto
+    the ray to the model origin (the pose as the object's crop shows it: equal crops, equal
+    choice). Ties go to the lowest k. The set of equivalent rotations is what the image
+    determines, so targets built from the representative (primitives, keypoints) are a
+    function of the image except on the boundaries between representatives.
+
+    Args:
+        R: (n, 3, 3) model-to-camera rotations.
+        sym_R: (m, 3, 3) symmetry rotations (model frame).
+        t: (n, 3) mm model origins in the camera frame, or None.
+
+    Returns:
+        (n, 3, 3) the representatives R S_k*.
+    """
+    R = np.asarray(R, np.float64)
+    A = R
+    if t is not None:
+        d = np.asarray(t, np.float64) / np.linalg.norm(t, axis=1, keepdims=True)
+        A = np.einsum("nji,njk->nik", _ray_rotations(d), R)
+    score = np.einsum("nij,mji->nm", A, np.asarray(sym_R, np.float64))
+    return np.einsum("nij,njk->nik", R, np.asarray(sym_R)[np.argmax(score, axis=1)])
+
+
+def _ray_rotations(d: np.ndarray) -> np.ndarray:
+    """(n, 3, 3): the smallest rotation taking (0, 0, 1) to each unit vector d (n, 3) (d_z > -1)."""
+    v = np.stack([-d[:, 1], d[:, 0], np.zeros(len(d))], 1)  # z x d
+    c = d[:, 2]
+    vx = np.zeros((len(d), 3, 3))
+    vx[:, 0, 1], vx[:, 0, 2], vx[:, 1, 0] = -v[:, 2], v[:, 1], v[:, 2]
+    vx[:, 1, 2], vx[:, 2, 0], vx[:, 2, 1] = -v[:, 0], -v[:, 1], v[:, 0]
+    return np.eye(3) + vx + np.einsum("nij,njk->nik", vx, vx) / (1.0 + c)[:, None, None]

@@ -13,6 +13,7 @@ import pytest
 from datagen.objects import sets
 from evaluation import bop
 from evaluation.geometry.primitive import keypoints_3d
+from evaluation.geometry.symmetry import canonical_rotations
 from model.config import ConfigError, load_config
 from model.crop import crop_box, crop_image
 from model.data import CropDataset, keypoint_targets
@@ -149,6 +150,21 @@ def test_the_stream_is_deterministic_and_a_resumed_run_sees_new_crops():
     assert not np.allclose(a["keypoints"].numpy(), c["keypoints"].numpy())
     assert a["crop"].shape == (3, 64, 64) and a["primitives"].shape == (3, 3, 64, 64)
     assert a["keypoints"].shape == (3, 14, 2)
+
+
+@pytest.mark.parametrize("symmetry", ["canonical", "raw"])
+def test_symmetric_objects_are_rendered_as_their_canonical_representative(symmetry):
+    # the hex nut (5) is 6-fold about z: its crops show R, and R is the representative of
+    # its class facing the crop's camera; raw rotations are that representative 1 time in 6
+    from evaluation.geometry.transforms import axis_angle_to_matrix
+
+    S = axis_angle_to_matrix(np.array([0.0, 0, 1]), np.arange(6) * np.pi / 3)
+    items = list(itertools.islice(iter(OnlineCrops(BUILTIN, "train_pbr", 5, _online_cfg(
+        **{"data.online.symmetry": symmetry}), seed=4)), 24))
+    R = np.stack([it["R"].numpy() for it in items])
+    t = np.stack([it["t"].numpy() for it in items])
+    same = np.abs(canonical_rotations(R, S, t) - R).max(axis=(1, 2)) < 1e-9
+    assert same.all() if symmetry == "canonical" else same.mean() < 0.6
 
 
 def test_keypoint_targets_match_the_crop_camera():

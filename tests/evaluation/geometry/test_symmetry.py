@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from evaluation.bop import ContinuousSymmetry, ModelInfo
-from evaluation.geometry.symmetry import symmetry_class, symmetry_transforms
+from evaluation.geometry.symmetry import canonical_rotations, symmetry_class, symmetry_transforms
 from evaluation.geometry.transforms import axis_angle_to_matrix
 
 
@@ -74,3 +74,45 @@ def test_symmetry_class_names():
     cont = ContinuousSymmetry(axis=np.array([0.0, 0.0, 1.0]), offset=np.zeros(3))
     assert symmetry_class(_info(cont=[cont])) == "continuous"
 
+
+
+def _rz(a: float) -> np.ndarray:
+    return axis_angle_to_matrix(np.array([0.0, 0, 1]), np.array([a]))[0]
+
+
+def _c6() -> np.ndarray:
+    return np.stack([_rz(k * math.pi / 3) for k in range(6)])
+
+
+def test_canonical_rotation_of_a_six_fold_yaw_is_within_30_degrees_of_the_camera():
+    # R = Rz(a): the representatives are Rz(a + k 60 deg), the closest to I has |angle| <= 30 deg
+    for a_deg, want in ((10.0, 10.0), (50.0, -10.0), (-80.0, -20.0), (175.0, -5.0)):
+        got = canonical_rotations(_rz(math.radians(a_deg))[None], _c6())[0]
+        assert got == pytest.approx(_rz(math.radians(want)), abs=1e-12)
+
+
+def test_canonical_rotation_is_a_class_function_and_an_equivalent():
+    rng = np.random.default_rng(0)
+    S = _c6()
+    R = np.stack([axis_angle_to_matrix(v, np.array([a]))[0]
+                  for v, a in zip(rng.normal(size=(20, 3)), rng.uniform(0, math.pi, 20), strict=True)])
+    t = np.c_[rng.uniform(-200, 200, (20, 2)), rng.uniform(300, 700, 20)]
+    for tt in (None, t):
+        c = canonical_rotations(R, S, tt)
+        for j in range(6):  # the same class gives the same representative
+            assert canonical_rotations(np.einsum("nij,jk->nik", R, S[j]), S, tt) == pytest.approx(c, abs=1e-9)
+        # ... which is R S_k for some k
+        rel = np.einsum("nji,njk->nik", R, c)
+        assert all(np.abs(S - r).max(axis=(1, 2)).min() < 1e-9 for r in rel)
+
+
+def test_canonical_rotation_in_the_ray_frame():
+    # an object straight ahead: the ray frame is the camera's
+    S = _c6()
+    R = _rz(math.radians(50.0))[None]
+    assert canonical_rotations(R, S, np.array([[0.0, 0, 500]])) == pytest.approx(canonical_rotations(R, S))
+    # an object off to the side seen with the rotation of its ray (Q Rz(50 deg)) gets Q Rz(-10 deg)
+    d = np.array([0.6, 0.0, 0.8])
+    Q = axis_angle_to_matrix(np.array([0.0, 1, 0]), np.array([math.atan2(0.6, 0.8)]))[0]  # takes z to d
+    got = canonical_rotations((Q @ _rz(math.radians(50.0)))[None], S, d[None] * 500)[0]
+    assert got == pytest.approx(Q @ _rz(math.radians(-10.0)), abs=1e-12)
