@@ -89,7 +89,8 @@ def _generate(out: Path, objects: str, obj_ids: list[int] | None, split: str, sc
         pipeline.run(jobs, workers, scheduler, progress=tick)
     msg = f"wrote {done[0]} images in {len(jobs)} scenes to {out / split}"
     if split.startswith("test"):
-        msg += f"; {pipeline.write_targets(out, split)} targets in {bop.targets_path(out, split).name}"
+        msg += (f"; {pipeline.write_targets(out, split)} targets in {bop.targets_path(out, split).name} "
+                f"(images: {bop.targets_path(out, split, protocol='bop24').name})")
     typer.echo(msg)
 
 

@@ -173,20 +173,25 @@ def write_dataset_files(out: Path, models_dir: Path, models_eval_dir: Path | Non
 
 
 def write_targets(out: Path, split: str, visib_min: float = 0.1) -> int:
-    """The split's targets file (``bop.targets_path``) from the written scenes: objects
-    with visib_fract >= visib_min, inst_count = their number per image."""
+    """The split's targets files from the written scenes: BOP19 (``bop.targets_path``):
+    objects with visib_fract >= visib_min, inst_count = their number per image; BOP24
+    (``bop.targets_path(..., protocol="bop24")``, 6D detection): every image. Returns the
+    number of BOP19 targets."""
     targets = []
+    images = []
     for s in sorted(complete_scenes(out / split)):
         sdir = bop.scene_dir(out, split, s)
         gt = bop.read_scene_gt(sdir / "scene_gt.json")
         info = bop.read_scene_gt_info(sdir / "scene_gt_info.json")
         for im_id, poses in gt.items():
+            images.append((s, im_id))
             counts: dict[int, int] = {}
             for g, gi in zip(poses, info[im_id]):
                 if gi.visib_fract >= visib_min:
                     counts[g.obj_id] = counts.get(g.obj_id, 0) + 1
             targets += [bop.Target(s, im_id, o, n) for o, n in counts.items()]
     bop.write_targets(bop.targets_path(out, split), targets)
+    bop.write_targets_bop24(bop.targets_path(out, split, protocol="bop24"), images)
     return len(targets)
 
 

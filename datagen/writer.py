@@ -15,7 +15,11 @@ import numpy as np
 
 from evaluation import bop
 
-from .labels import ImageLabels, rle
+from .labels import ImageLabels, bbox, rle
+
+#: ``info.version`` of scene_gt_coco.json: "1" had visible boxes (w = x_max - x_min) and ids from 0;
+#: "2" has bop_toolkit's amodal COCO boxes (the full in-image silhouette, w = x_max - x_min + 1).
+DATAGEN_COCO_VERSION = "2"
 
 
 def scene_tmp_dir(split_dir: Path, scene_id: int) -> Path:
@@ -55,10 +59,12 @@ class SceneWriter:
                 if labels.primitives:
                     bop.write_primitive(bop.image_path(d, f"primitive_{axis}", im_id, gt_id), labels.primitives[gt_id][a])
             gi = labels.gt_info[gt_id]
-            if gi.px_count_visib > 0:
+            if gi.px_count_visib > 0:  # bop_toolkit calc_gt_coco.py (bbox_type amodal), ids from 1 as COCO needs
+                x, y, bw, bh = bbox(labels.masks[gt_id])  # the full silhouette inside the image
                 self.coco_anns.append({
-                    "id": len(self.coco_anns), "image_id": im_id, "category_id": poses[gt_id].obj_id, "iscrowd": 0,
-                    "area": gi.px_count_visib, "bbox": list(gi.bbox_visib), "segmentation": rle(labels.masks_visib[gt_id]),
+                    "id": len(self.coco_anns) + 1, "image_id": im_id, "category_id": poses[gt_id].obj_id,
+                    "iscrowd": 0, "area": gi.px_count_visib, "bbox": [x, y, bw + 1, bh + 1],
+                    "segmentation": rle(labels.masks_visib[gt_id]),
                     "width": rgb.shape[1], "height": rgb.shape[0], "ignore": gi.visib_fract < 0.1})
         h, w = rgb.shape[:2]
         self.coco_images.append({"id": im_id, "file_name": f"rgb/{im_id:06d}.{self.rgb_ext}", "width": w, "height": h})
@@ -72,7 +78,7 @@ class SceneWriter:
         bop.write_scene_camera(self.dir / "scene_camera.json", self.cams)
         bop.write_scene_gt_info(self.dir / "scene_gt_info.json", self.info)
         bop.write_json(self.dir / "scene_gt_coco.json", {
-            "info": {"description": "prima6d datagen", "version": "1"},
+            "info": {"description": "prima6d datagen", "version": DATAGEN_COCO_VERSION},
             "categories": [{"id": i, "name": n, "supercategory": "object"} for i, n in sorted(self.categories.items())],
             "images": self.coco_images, "annotations": self.coco_anns})
         if self.final.exists():

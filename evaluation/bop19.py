@@ -116,19 +116,33 @@ class _Models:
 
     root: Path
     infos: dict[int, bop.ModelInfo]
-    pts: dict[int, np.ndarray] = field(default_factory=dict)
+    pts: dict[int, np.ndarray] = field(default_factory=dict)  # for the errors: bop_toolkit's precision
+    mesh_pts: dict[int, np.ndarray] = field(default_factory=dict)  # for the renderer (VSD): the mesh's
     hull: dict[int, np.ndarray] = field(default_factory=dict)
     faces: dict[int, np.ndarray] = field(default_factory=dict)
     syms: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
     def load(self, obj_id: int) -> None:
+        """Points (at bop_toolkit's precision, :func:`evaluation.bop.read_ply_vertices`), hull
+        and symmetries; the mesh itself only when the PLY layout needs the full reader."""
         if obj_id in self.pts:
             return
-        mesh = bop.load_model(bop.model_path(self.root, obj_id))
-        self.pts[obj_id] = np.asarray(mesh.vertices, np.float64)
-        self.faces[obj_id] = np.asarray(mesh.faces)
+        path = bop.model_path(self.root, obj_id)
+        exact = bop.read_ply_vertices(path) if path.is_file() else None
+        if exact is None or not len(exact) or not np.all(np.isfinite(exact)):
+            self.load_mesh(obj_id)  # FormatError for a bad file
+            exact = self.mesh_pts[obj_id]
+        self.pts[obj_id] = exact
         self.hull[obj_id] = E.hull_points(self.pts[obj_id])
         self.syms[obj_id] = symmetry_transforms(self.infos[obj_id])
+
+    def load_mesh(self, obj_id: int) -> None:
+        """Vertices and faces of the mesh, for the renderer (VSD)."""
+        if obj_id in self.faces:
+            return
+        mesh = bop.load_model(bop.model_path(self.root, obj_id))
+        self.mesh_pts[obj_id] = np.asarray(mesh.vertices, np.float64)
+        self.faces[obj_id] = np.asarray(mesh.faces)
 
 
 _PROCESS_STATE: dict[str, object] = {}
@@ -142,7 +156,8 @@ def _models(models_dir: Path) -> _Models:
 
 
 def _renderer(width: int, height: int):
-    from .raster import CpuRenderer  # exact, and faster than OpenGL on a CPU (benchmarks/render_speed.py)
+    # exact, and faster than OpenGL on a CPU (benchmarks/render_speed.py)
+    from .raster import CpuRenderer
 
     key = f"renderer:{width}x{height}"
     if key not in _PROCESS_STATE:
@@ -158,7 +173,7 @@ class SceneTask:
     split: str
     scene_id: int
     models_dir: str
-    targets: tuple[tuple[int, int, int], ...]  # (im_id, obj_id, inst_count)
+    targets: tuple[tuple[int, int, int], ...]  # (im_id, obj_id, inst_count); inst_count 0 = all estimates
     estimates: tuple[bop.Estimate, ...]
     error_types: tuple[str, ...]
     symmetric_ids: tuple[int, ...]
@@ -168,6 +183,9 @@ class SceneTask:
 
 def scene_errors(task: SceneTask) -> dict[str, list[dict]]:
     """Errors of the kept estimates of one scene, per error type.
+
+    Kept: for each target (im_id, obj_id, inst_count), the inst_count estimates of highest
+    score, or all of them when inst_count is 0 (bop_toolkit's n_top = 0, BOP24).
 
     Returns ``{error type: [{"im_id", "obj_id", "est_id", "score", "errors": {gt_id: [values]}}]}``
     (bop_toolkit's error-file records; est_id indexes the estimates of (image, object)
@@ -187,7 +205,7 @@ def scene_errors(task: SceneTask) -> dict[str, list[dict]]:
         if im_id not in scene_gt or im_id not in cams:
             raise FormatError(sdir / "scene_gt.json", str(im_id), "target image has no ground truth or camera")
         ests = by_im_obj.get((im_id, obj_id), [])
-        kept = sorted(enumerate(ests), key=lambda x: -x[1].score)[:inst_count]
+        kept = sorted(enumerate(ests), key=lambda x: -x[1].score)[:inst_count or None]
         if not kept:
             continue
         models.load(obj_id)
@@ -207,7 +225,8 @@ def scene_errors(task: SceneTask) -> dict[str, list[dict]]:
             depth = depths[im_id]
             render = _renderer(depth.shape[1], depth.shape[0])
             if not render.has_model(obj_id):
-                render.add_model(obj_id, models.pts[obj_id], models.faces[obj_id])
+                models.load_mesh(obj_id)
+                render.add_model(obj_id, models.mesh_pts[obj_id], models.faces[obj_id])
         for est_id, e in kept:
             errs: dict[str, dict[int, list[float]]] = {et: {} for et in task.error_types}
             est_render = None
@@ -357,13 +376,14 @@ def match(records: list[dict] | list, valid: dict[int, list[bool]], value: int, 
 def _signature(results_path: Path | None, ests: list[bop.Estimate], et: str, cfg: Config,
                dataset: Path, split: str, targets: dict[int, list[tuple[int, int, int]]]) -> str:
     """Key of the error caches: everything a scene's errors depend on (the results, the
-    dataset and split, the targets, the error type and the symmetric-object rule)."""
+    dataset and split, the targets, the error type and the symmetric-object rule; v3: model
+    points read at bop_toolkit's precision, so older caches are recomputed)."""
     h = hashlib.sha256()
     if results_path is not None and results_path.is_file():
         h.update(results_path.read_bytes())
     else:
         h.update(repr([(e.scene_id, e.im_id, e.obj_id, e.score, e.R.tobytes(), e.t.tobytes()) for e in ests]).encode())
-    h.update(f"{et}|{cfg.symmetric}|{dataset.resolve()}|{split}|{sorted(targets.items())}|v2".encode())
+    h.update(f"{et}|{cfg.symmetric}|{dataset.resolve()}|{split}|{sorted(targets.items())}|v3".encode())
     return h.hexdigest()[:16]
 
 
@@ -411,18 +431,43 @@ def evaluate(dataset: str | Path, results: str | Path | list[bop.Estimate], spli
     for e in ests:
         if (e.scene_id, e.im_id, e.obj_id) in tkeys:
             by_scene_e[e.scene_id].append(e)
-    scenes = sorted(by_scene_t)
-    cache = Path(cache_dir) if cache_dir else None
     sig = {et: _signature(results_path, ests, et, cfg, dataset, split, by_scene_t) for et in cfg.error_types}
+    done_errs = compute_errors(dataset, split, models_dir, by_scene_t, by_scene_e, cfg.error_types, sig,
+                               cache_dir, workers, scheduler, progress, symmetric_ids, delta, width)
+    scores = _score(dataset, split, cfg, infos, by_scene_t, done_errs, width)
+    scores.n_estimates = len(ests)
+    scores.warnings = warnings
+    times = {(e.scene_id, e.im_id): e.time for e in ests}
+    if times and all(v >= 0 for v in times.values()):
+        scores.scores["bop19_average_time_per_image"] = float(np.mean(list(times.values())))
+    return scores
+
+
+def compute_errors(dataset: Path, split: str, models_dir: Path, targets: dict[int, list[tuple[int, int, int]]],
+                   estimates: dict[int, list[bop.Estimate]], error_types: tuple[str, ...], sig: dict[str, str],
+                   cache_dir: str | Path | None = None, workers: int = 1, scheduler: str | None = None,
+                   progress: Callable[[int, int], None] | None = None, symmetric_ids: tuple[int, ...] = (),
+                   vsd_delta: float = VSD_DELTA_DEFAULT, im_width: int = 640) -> dict[int, dict[str, list[dict]]]:
+    """Error records of every scene (``scene_errors``), from the caches where they exist.
+
+    targets / estimates: per scene id, the SceneTask targets (im_id, obj_id, inst_count) and
+    the estimates; sig: per error type, the cache key (see ``_signature``); cache_dir: the
+    per-scene caches (None: no caching); workers / scheduler: processes or a Dask
+    scheduler over scenes; progress(done, total) after each scene.
+    Returns ``{scene_id: {error type: records}}``.
+    """
+    cache = Path(cache_dir) if cache_dir else None
+    scenes = sorted(targets)
     tasks, done_errs = [], {}
     for s in scenes:
-        cached = _load_cache(cache, sig, s, cfg.error_types)
+        cached = _load_cache(cache, sig, s, error_types)
         if cached is not None:
             done_errs[s] = cached
             continue
         # absolute paths: Dask workers may run in another working directory
-        tasks.append(SceneTask(str(dataset.resolve()), split, s, str(models_dir.resolve()), tuple(by_scene_t[s]),
-                               tuple(by_scene_e.get(s, [])), cfg.error_types, symmetric_ids, delta, width))
+        tasks.append(SceneTask(str(Path(dataset).resolve()), split, s, str(Path(models_dir).resolve()),
+                               tuple(targets[s]), tuple(estimates.get(s, [])), error_types, symmetric_ids,
+                               vsd_delta, im_width))
     n_done = len(done_errs)
     if progress:
         progress(n_done, len(scenes))
@@ -432,13 +477,7 @@ def evaluate(dataset: str | Path, results: str | Path | list[bop.Estimate], spli
         n_done += 1
         if progress:
             progress(n_done, len(scenes))
-    scores = _score(dataset, split, cfg, infos, by_scene_t, done_errs, width)
-    scores.n_estimates = len(ests)
-    scores.warnings = warnings
-    times = {(e.scene_id, e.im_id): e.time for e in ests}
-    if times and all(v >= 0 for v in times.values()):
-        scores.scores["bop19_average_time_per_image"] = float(np.mean(list(times.values())))
-    return scores
+    return done_errs
 
 
 def _run(tasks: list[SceneTask], workers: int, scheduler: str | None):
@@ -482,7 +521,8 @@ def _preload(tasks: list[SceneTask]) -> None:
         ren = _renderer(depth.shape[1], depth.shape[0])
         for o in obj_ids:
             if not ren.has_model(o):
-                ren.add_model(o, models.pts[o], models.faces[o])
+                models.load_mesh(o)
+                ren.add_model(o, models.mesh_pts[o], models.faces[o])
 
 
 def _cache_path(cache: Path, sig: str, et: str, scene_id: int) -> Path:
@@ -523,7 +563,7 @@ def _score(dataset: Path, split: str, cfg: Config, infos: dict[int, bop.ModelInf
     diam = {i: inf.diameter for i, inf in infos.items()}
     # curves: name -> list of (error type, value index, threshold, scale, visib rule)
     curves: dict[str, list[tuple]] = {}
-    inv_d = lambda o: 1.0 / diam[o]  # noqa: E731
+    inv_d = lambda o: 1.0 / diam[o]
     if "vsd" in cfg.error_types:
         curves["bop19_average_recall_vsd"] = [("vsd", k, th, lambda o: 1.0, None)
                                              for k in range(len(VSD_TAUS)) for th in VSD_THS]

@@ -112,59 +112,92 @@ def mssd(R_e: np.ndarray, t_e: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, pts
     sym_R (S, 3, 3), sym_t (S, 3): symmetry transforms (identity included), e.g. from
     evaluation.geometry.symmetry.symmetry_transforms. With ``diameter``, the error is
     inf when ||t_e - t_g|| >= diameter (bop_toolkit's shortcut). ``pts`` may already be
-    hull vertices (pass convex_hull=False to skip recomputing the hull).
+    hull vertices (pass convex_hull=False to skip recomputing the hull). One compiled
+    pass per symmetry with bop_toolkit's arithmetic (``pose_error.mssd``: both posed
+    points, then the norm of their difference; a symmetry stops once it cannot win).
     """
     if diameter is not None and np.linalg.norm(np.asarray(t_e) - np.asarray(t_g)) >= diameter:
         return math.inf
     p = hull_points(pts) if convex_hull else pts
-    Rs, ts = _sym_gt(np.asarray(R_g), np.asarray(t_g), sym_R, sym_t)
-    A = np.asarray(R_e)[None] - Rs  # (S, 3, 3)
-    b = np.asarray(t_e)[None] - ts  # (S, 3)
-    d = np.einsum("sij,nj->sni", A, p) + b[:, None]
-    return float(np.sqrt((d * d).sum(-1)).max(-1).min())
-
-
-def mspd(R_e: np.ndarray, t_e: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, K: np.ndarray, pts: np.ndarray,
-         sym_R: np.ndarray, sym_t: np.ndarray) -> float:
-    """MSPD in px of one estimate against one GT pose (all model points; one fused
-    compiled pass per symmetry, the same arithmetic as ``project(transform(...))``)."""
     Rs, ts = _sym_gt(np.asarray(R_g, np.float64), np.asarray(t_g, np.float64), sym_R, sym_t)
-    return float(_mspd_kernel(np.ascontiguousarray(pts, np.float64), np.asarray(R_e, np.float64),
-                              np.asarray(t_e, np.float64), np.ascontiguousarray(Rs), np.ascontiguousarray(ts),
-                              np.asarray(K, np.float64)))
+    return float(_mssd_kernel(np.ascontiguousarray(p, np.float64), np.ascontiguousarray(R_e, np.float64),
+                              np.asarray(t_e, np.float64).reshape(3), np.ascontiguousarray(Rs),
+                              np.ascontiguousarray(ts)))
 
 
 @njit(cache=True, nogil=True)
-def _mspd_kernel(pts, R_e, t_e, Rs, ts, K):  # pragma: no cover - compiled
+def _mssd_kernel(pts, R_e, t_e, Rs, ts):  # pragma: no cover - compiled
     n = pts.shape[0]
-    ue = np.empty(n)
-    ve = np.empty(n)
+    xe = np.empty((n, 3))
     for i in range(n):
         x, y, z = pts[i, 0], pts[i, 1], pts[i, 2]
-        X = R_e[0, 0] * x + R_e[0, 1] * y + R_e[0, 2] * z + t_e[0]
-        Y = R_e[1, 0] * x + R_e[1, 1] * y + R_e[1, 2] * z + t_e[1]
-        Z = R_e[2, 0] * x + R_e[2, 1] * y + R_e[2, 2] * z + t_e[2]
-        ue[i] = (K[0, 0] * X + K[0, 1] * Y + K[0, 2] * Z) / (K[2, 0] * X + K[2, 1] * Y + K[2, 2] * Z)
-        ve[i] = (K[1, 0] * X + K[1, 1] * Y + K[1, 2] * Z) / (K[2, 0] * X + K[2, 1] * Y + K[2, 2] * Z)
+        for r in range(3):
+            xe[i, r] = R_e[r, 0] * x + R_e[r, 1] * y + R_e[r, 2] * z + t_e[r]
     best = np.inf
     for s in range(Rs.shape[0]):
         R, t = Rs[s], ts[s]
         worst = 0.0
         for i in range(n):
             x, y, z = pts[i, 0], pts[i, 1], pts[i, 2]
-            X = R[0, 0] * x + R[0, 1] * y + R[0, 2] * z + t[0]
-            Y = R[1, 0] * x + R[1, 1] * y + R[1, 2] * z + t[1]
-            Z = R[2, 0] * x + R[2, 1] * y + R[2, 2] * z + t[2]
-            w = K[2, 0] * X + K[2, 1] * Y + K[2, 2] * Z
-            du = (K[0, 0] * X + K[0, 1] * Y + K[0, 2] * Z) / w - ue[i]
-            dv = (K[1, 0] * X + K[1, 1] * Y + K[1, 2] * Z) / w - ve[i]
-            d = du * du + dv * dv
+            dx = xe[i, 0] - (R[0, 0] * x + R[0, 1] * y + R[0, 2] * z + t[0])
+            dy = xe[i, 1] - (R[1, 0] * x + R[1, 1] * y + R[1, 2] * z + t[1])
+            dz = xe[i, 2] - (R[2, 0] * x + R[2, 1] * y + R[2, 2] * z + t[2])
+            d = dx * dx + dy * dy + dz * dz
             if d > worst:
                 worst = d
                 if worst >= best:
                     break  # this symmetry cannot beat the best one
-        if worst < best:
-            best = worst
+        best = min(best, worst)
+    return np.sqrt(best)
+
+
+def mspd(R_e: np.ndarray, t_e: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, K: np.ndarray, pts: np.ndarray,
+         sym_R: np.ndarray, sym_t: np.ndarray) -> float:
+    """MSPD in px of one estimate against one GT pose (all model points).
+
+    bop_toolkit's arithmetic (``misc.project_pts``): P = K [R | t], then (P [p; 1]) divided
+    by its third row, for the estimate and for each symmetric GT pose; one fused compiled
+    pass per symmetry, which stops once the symmetry cannot win.
+    """
+    K = np.asarray(K, np.float64)
+    Rs, ts = _sym_gt(np.asarray(R_g, np.float64), np.asarray(t_g, np.float64), sym_R, sym_t)
+    P_e = K @ np.hstack([np.asarray(R_e, np.float64), np.asarray(t_e, np.float64).reshape(3, 1)])
+    P_s = K[None] @ np.concatenate([Rs, ts[:, :, None]], axis=2)  # (S, 3, 4)
+    return float(_mspd_kernel(np.ascontiguousarray(pts, np.float64), np.ascontiguousarray(P_e),
+                              np.ascontiguousarray(P_s)))
+
+
+@njit(cache=True, nogil=True)
+def _mspd_kernel(pts, P_e, P_s):  # pragma: no cover - compiled
+    n = pts.shape[0]
+    S = P_s.shape[0]
+    ue = np.empty(n if S > 1 else 0)
+    ve = np.empty(n if S > 1 else 0)
+    best = np.inf
+    for s in range(S):
+        P = P_s[s]
+        worst = 0.0
+        for i in range(n):
+            x, y, z = pts[i, 0], pts[i, 1], pts[i, 2]
+            if s == 0:
+                w = P_e[2, 0] * x + P_e[2, 1] * y + P_e[2, 2] * z + P_e[2, 3]
+                u0 = (P_e[0, 0] * x + P_e[0, 1] * y + P_e[0, 2] * z + P_e[0, 3]) / w
+                v0 = (P_e[1, 0] * x + P_e[1, 1] * y + P_e[1, 2] * z + P_e[1, 3]) / w
+                if S > 1:
+                    ue[i] = u0
+                    ve[i] = v0
+            else:
+                u0 = ue[i]
+                v0 = ve[i]
+            w = P[2, 0] * x + P[2, 1] * y + P[2, 2] * z + P[2, 3]
+            du = u0 - (P[0, 0] * x + P[0, 1] * y + P[0, 2] * z + P[0, 3]) / w
+            dv = v0 - (P[1, 0] * x + P[1, 1] * y + P[1, 2] * z + P[1, 3]) / w
+            d = du * du + dv * dv
+            if d > worst:
+                worst = d
+                if worst >= best:
+                    break  # this symmetry cannot beat the best one (never in the first pass: best is inf)
+        best = min(best, worst)
     return np.sqrt(best)
 
 

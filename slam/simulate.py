@@ -332,8 +332,9 @@ def write_simulation(out: str | Path, scenes: list[SimScene], infos: dict[int, b
     Writes models/models_info.json (copying the PLYs and models_eval/ of ``models_src``,
     a dataset folder, when given), camera.json, SPLIT/SCENEID/{scene_robot.json (noisy
     joints), scene_camera.json (true cam_R_w2c / cam_t_w2c), scene_gt.json},
-    test_targets_bop19.json for test splits, and ``METHOD_DATASET-SPLIT.csv`` with its
-    ``.uncertainty.json`` sidecar (scene ids ``scene_ids``, default 1..N).
+    test_targets_bop19.json and test_targets_bop24.json (every image) for test splits, and
+    ``METHOD_DATASET-SPLIT.csv`` with its ``.uncertainty.json`` sidecar (scene ids
+    ``scene_ids``, default 1..N).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -350,6 +351,7 @@ def write_simulation(out: str | Path, scenes: list[SimScene], infos: dict[int, b
     ests: list[bop.Estimate] = []
     uncs: list[bop.Uncertainty] = []
     targets: list[bop.Target] = []
+    images: list[tuple[int, int]] = []
     for s_idx, sc in zip(scene_ids or range(1, len(scenes) + 1), scenes):
         sdir = bop.scene_dir(out, split, s_idx)
         ims = [f.im_id for f in sc.frames]
@@ -362,6 +364,7 @@ def write_simulation(out: str | Path, scenes: list[SimScene], infos: dict[int, b
             cams[f.im_id] = bop.CameraInfo(K=sc.K, depth_scale=1.0, R_w2c=T_cw[:3, :3], t_w2c=T_cw[:3, 3])
             gts[f.im_id] = [bop.GtPose(obj_id=int(o), R=T[:3, :3], t=T[:3, 3]) for o, T in zip(sc.obj_ids, T_cm)]
             targets += [bop.Target(s_idx, f.im_id, o, n) for o, n in counts]
+            images.append((s_idx, f.im_id))
             for d in f.detections:
                 ests.append(bop.Estimate(s_idx, f.im_id, d.obj_id, d.score, d.R, d.t, 0.01))
                 valid = np.asarray(d.valid_axes if d.valid_axes is not None else np.ones(3, bool))
@@ -378,6 +381,7 @@ def write_simulation(out: str | Path, scenes: list[SimScene], infos: dict[int, b
                 robot=kin.ROBOT_NAME, R_c2f=sc.T_flange_cam[:3, :3], t_c2f=sc.T_flange_cam[:3, 3], frames=frames))
     if split.startswith("test"):
         bop.write_targets(bop.targets_path(out, split), targets)
+        bop.write_targets_bop24(bop.targets_path(out, split, protocol="bop24"), images)
     res = out / bop.results_name(method, dataset, split)
     bop.write_results(res, ests)
     bop.write_uncertainty(bop.uncertainty_path(res), res.name, uncs)

@@ -37,6 +37,7 @@ from .models import (
     load_model,
     model_path,
     read_models_info,
+    read_ply_vertices,
     save_model,
     write_models_info,
 )
@@ -69,7 +70,15 @@ from .scene import (
     write_scene_gt_info,
     write_scene_robot,
 )
-from .targets import Target, read_targets, targets_path, write_targets
+from .targets import (
+    ImageTarget,
+    Target,
+    read_targets,
+    read_targets_bop24,
+    targets_path,
+    write_targets,
+    write_targets_bop24,
+)
 from .validate import ROTATION_TOL, FormatError
 
 __all__ = [name for name in dir() if not name.startswith("_")]

@@ -178,6 +178,69 @@ def load_model(path: str | Path) -> trimesh.Trimesh:
     return mesh
 
 
+_PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
+              "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+              "float": "f4", "float32": "f4", "double": "f8", "float64": "f8"}
+
+
+def read_ply_vertices(path: str | Path) -> np.ndarray | None:
+    """The vertex coordinates of a PLY file at the precision bop_toolkit's ``inout.load_ply``
+    reads them: ASCII numbers parsed from their text as float64 (trimesh, and so
+    :func:`load_model`, rounds ``float`` properties to float32 first, which moves MSSD
+    and MSPD by up to ~1e-5), binary values as stored.
+
+    Args:
+        path: a PLY file whose first element is ``vertex`` (as BOP models).
+
+    Returns:
+        (n, 3) float64 mm in file order, or None for a layout this reader does not handle
+        (another first element, list properties in the vertices): use load_model then.
+    """
+    data = Path(path).read_bytes()
+    end = data.find(b"end_header")
+    if not data.startswith(b"ply") or end < 0:
+        return None
+    body_start = data.index(b"\n", end) + 1
+    fmt, n, props, element = None, 0, [], None
+    for line in data[:end].decode("ascii", "replace").splitlines():
+        w = line.split()
+        if not w:
+            continue
+        if w[0] == "format":
+            fmt = w[1]
+        elif w[0] == "element":
+            if element is None and w[1] != "vertex":
+                return None
+            element = w[1]
+            if element == "vertex":
+                n = int(w[2])
+        elif w[0] == "property" and element == "vertex":
+            if w[1] == "list" or w[1] not in _PLY_TYPES:
+                return None
+            props.append((w[2], _PLY_TYPES[w[1]]))
+    names = [p for p, _ in props]
+    if fmt is None or not all(c in names for c in "xyz"):
+        return None
+    if fmt == "ascii":
+        lines = data[body_start:].split(b"\n", n)[:n]
+        if len(lines) < n:
+            return None
+        try:  # numpy's parser rounds correctly (PyOS_string_to_double), as float() does
+            pts = np.loadtxt(lines, usecols=[names.index(c) for c in "xyz"], dtype=np.float64, comments=None,
+                             ndmin=2)
+        except ValueError:
+            return None
+        return pts if pts.shape == (n, 3) else None
+    order = {"binary_little_endian": "<", "binary_big_endian": ">"}.get(fmt)
+    if order is None:
+        return None
+    dt = np.dtype([(p, order + t) for p, t in props])
+    if len(data) - body_start < n * dt.itemsize:
+        return None
+    rec = np.frombuffer(data, dtype=dt, count=n, offset=body_start)
+    return np.stack([rec[c].astype(np.float64) for c in "xyz"], axis=1)
+
+
 def save_model(
     path: str | Path,
     vertices: np.ndarray,
@@ -232,6 +295,7 @@ __all__ = [
     "load_model",
     "model_path",
     "read_models_info",
+    "read_ply_vertices",
     "save_model",
     "write_models_info",
 ]

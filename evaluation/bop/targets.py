@@ -1,7 +1,9 @@
-"""``test_targets_bop19.json``: the (image, object, instance count) targets of BOP19."""
+"""Targets files: ``test_targets_bop19.json`` (BOP19: image, object, instance count) and
+``test_targets_bop24.json`` (BOP24 6D detection: images only)."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -51,3 +53,59 @@ def write_targets(path: str | Path, targets: list[Target]) -> None:
     rows = sorted(targets, key=lambda t: (t.scene_id, t.im_id, t.obj_id))
     write_json(path, [{"im_id": t.im_id, "inst_count": t.inst_count, "obj_id": t.obj_id,
                        "scene_id": t.scene_id} for t in rows])
+
+
+@dataclass(frozen=True)
+class ImageTarget:
+    """A test image of the BOP24 6D-detection task: detect every object in it."""
+
+    scene_id: int
+    im_id: int
+
+
+def read_targets_bop24(path: str | Path, obj_ids: Iterable[int] | None = None) -> list[ImageTarget]:
+    """Read a BOP24 targets file: a list of ``{scene_id, im_id}`` (bop_toolkit
+    ``scripts/create_test_targets.py``, eval_mode detection).
+
+    As bop_toolkit's detection mode (``eval_calc_errors.py``: ``targets_org[scene][im] =
+    target``), extra keys are allowed and ignored and an image listed more than once
+    counts once, so a BOP19 targets file is read as its set of images. An ``obj_id``
+    present must be an integer and, with ``obj_ids``, one of them (FormatError otherwise).
+
+    Args:
+        path: the JSON file.
+        obj_ids: the dataset's object ids, to check ``obj_id`` keys against; None skips it.
+
+    Returns:
+        The images in order of first appearance (the toolkit's iteration order).
+    """
+    path = Path(path)
+    data = load_json(path)
+    if not isinstance(data, list):
+        raise FormatError(path, None, "expected a JSON list of targets ({scene_id, im_id} per image)")
+    known = None if obj_ids is None else set(obj_ids)
+    out: dict[tuple[int, int], ImageTarget] = {}
+    for i, e in enumerate(data):
+        f = f"[{i}]"
+        t = ImageTarget(*(as_int(require(e, k, path, f), path, f"{f}.{k}", minimum=0) for k in ("scene_id", "im_id")))
+        if "obj_id" in e:
+            o = as_int(e["obj_id"], path, f"{f}.obj_id", minimum=1)
+            if known is not None and o not in known:
+                raise FormatError(path, f"{f}.obj_id", f"unknown object id {o} (models: {sorted(known)})")
+        if "inst_count" in e:
+            as_int(e["inst_count"], path, f"{f}.inst_count", minimum=0)
+        out.setdefault((t.scene_id, t.im_id), t)
+    return list(out.values())
+
+
+def write_targets_bop24(path: str | Path, images: Iterable[tuple[int, int]]) -> None:
+    """Write a BOP24 targets file (atomically): one ``{im_id, scene_id}`` per image,
+    sorted by scene and image, duplicates dropped.
+
+    Args:
+        path: the JSON file, e.g. ``targets_path(dataset, split, protocol="bop24")``.
+        images: (scene_id, im_id) pairs (or ImageTargets).
+    """
+    rows = sorted({(int(s), int(i)) for s, i in ((t.scene_id, t.im_id) if isinstance(t, ImageTarget) else t
+                                                 for t in images)})
+    write_json(path, [{"im_id": i, "scene_id": s} for s, i in rows])

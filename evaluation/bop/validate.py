@@ -108,7 +108,7 @@ def as_array(value: Any, shape: tuple[int, ...], path: Path, field: str) -> np.n
     if arr.size != math.prod(shape) or (arr.ndim != 1 and arr.shape != shape):
         raise FormatError(path, field, f"expected {_shape_str(shape)} numbers, got shape {arr.shape}")
     arr = arr.reshape(shape)
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise FormatError(path, field, "contains NaN or infinity")
     return arr
 
@@ -118,11 +118,17 @@ def _shape_str(shape: tuple[int, ...]) -> str:
 
 
 def check_rotation(R: np.ndarray, path: Path, field: str, tol: float = ROTATION_TOL) -> np.ndarray:
-    """Check that the 3x3 ``R`` is a proper rotation: |R^T R - I|_max <= tol, det(R) > 0."""
-    dev = float(np.abs(R.T @ R - np.eye(3)).max())
+    """Check that the 3x3 ``R`` is a proper rotation: |R^T R - I|_max <= tol, det(R) > 0.
+
+    In plain floats (every results row and GT instance passes here; numpy's small-matrix
+    calls cost more than the arithmetic)."""
+    (a, b, c), (d, e, f), (g, h, i) = np.asarray(R, np.float64).tolist()
+    # R^T R: the dot products of the columns (a, d, g), (b, e, h), (c, f, i)
+    dev = max(abs(a * a + d * d + g * g - 1.0), abs(b * b + e * e + h * h - 1.0), abs(c * c + f * f + i * i - 1.0),
+              abs(a * b + d * e + g * h), abs(a * c + d * f + g * i), abs(b * c + e * f + h * i))
     if dev > tol:
         raise FormatError(path, field, f"not a rotation matrix (max |R^T R - I| = {dev:.3g} > {tol:g})")
-    if np.linalg.det(R) <= 0:
+    if a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g) <= 0:
         raise FormatError(path, field, "not a rotation matrix (det(R) < 0, a reflection)")
     return R
 

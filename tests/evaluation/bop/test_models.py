@@ -147,6 +147,22 @@ def test_load_real_lmo_model_keeps_vertices(lmo_dev):
     assert mesh.vertices[0] == pytest.approx([-23.0565, 17.4191, -6.756])
 
 
+def test_ply_vertices_at_the_toolkits_precision(lmo_dev, tmp_path):
+    """ASCII coordinates as float64 from their text (load_ply's float(...)), not rounded to
+    float32 as trimesh reads them; binary ones as stored; unhandled layouts give None."""
+    path = bop.model_path(lmo_dev / "models", 1)
+    pts = bop.read_ply_vertices(path)
+    assert pts.shape == (5841, 3) and pts.dtype == np.float64
+    assert pts[0].tolist() == [-23.0565, 17.4191, -6.756]  # the first vertex line, exactly
+    assert 0 < np.abs(pts - bop.load_model(path).vertices).max() < 1e-5
+    v, f = _tetra()
+    bop.save_model(tmp_path / "b.ply", v + 0.1, f, normals=np.tile([0.0, 0.0, 1.0], (4, 1)))
+    assert np.array_equal(bop.read_ply_vertices(tmp_path / "b.ply"), (v + 0.1).astype(np.float32))
+    (tmp_path / "c.ply").write_text("ply\nformat ascii 1.0\nelement face 0\nproperty list uchar int vertex_indices\n"
+                                    "element vertex 0\nproperty float x\nend_header\n")
+    assert bop.read_ply_vertices(tmp_path / "c.ply") is None
+
+
 def test_load_model_bad_files(tmp_path):
     with pytest.raises(FormatError, match="model file not found"):
         bop.load_model(tmp_path / "obj_000001.ply")
