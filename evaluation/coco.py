@@ -61,9 +61,7 @@ refuses the file); the scores file is ``scores_coco_{bbox|segm}.json``
 from __future__ import annotations
 
 import contextlib
-import gzip
 import io
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -307,29 +305,6 @@ def detection_from_mask(scene_id: int, im_id: int, obj_id: int, score: float, ma
 # ----------------------------------------------------------------------------- results files
 
 
-def _load_json_any(path: Path) -> Any:
-    """JSON of a ``.json`` or ``.json.gz`` file; problems are FormatErrors."""
-    if path.suffix != ".gz":
-        return load_json(path)
-    try:
-        with gzip.open(path, "rt", encoding="utf-8") as f:
-            text = f.read()
-    except FileNotFoundError:
-        raise FormatError(path, None, "file not found") from None
-    except (OSError, EOFError, UnicodeDecodeError) as e:
-        raise FormatError(path, None, f"cannot read gzip ({e})") from None
-    try:
-        return json.loads(text, parse_constant=_no_constant)
-    except json.JSONDecodeError as e:
-        raise FormatError(path, None, f"malformed JSON at line {e.lineno} col {e.colno}: {e.msg}") from None
-    except ValueError as e:
-        raise FormatError(path, None, f"non-finite number {e} (JSON allows only finite numbers)") from None
-
-
-def _no_constant(name: str) -> float:
-    raise ValueError(name)
-
-
 def _detection(e: Any, path: Path, f: str) -> Detection:
     ids = [as_int(require(e, k, path, f), path, f"{f}.{k}", minimum=m)
            for k, m in (("scene_id", 0), ("image_id", 0), ("category_id", 0))]
@@ -393,7 +368,7 @@ def read_detections(path: str | Path) -> list[Detection]:
         The detections in file order.
     """
     path = Path(path)
-    return check_detections(_load_json_any(path), path)
+    return check_detections(load_json(path), path)
 
 
 def write_detections(path: str | Path, detections: list[Detection]) -> None:

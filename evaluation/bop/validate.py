@@ -7,6 +7,7 @@ names the file and the field, e.g.
 
 from __future__ import annotations
 
+import gzip
 import json
 import math
 from pathlib import Path
@@ -35,12 +36,22 @@ class FormatError(UserError, ValueError):
 
 
 def load_json(path: str | Path) -> Any:
-    """Parse a JSON file; a missing, unreadable or malformed file is a FormatError."""
+    """Parse a JSON file (gzip-compressed when its name ends in ``.gz``).
+
+    Raises:
+        FormatError: a missing, unreadable or malformed file.
+    """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        if path.suffix == ".gz":
+            with gzip.open(path, "rt", encoding="utf-8") as f:
+                text = f.read()
+        else:
+            text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise FormatError(path, None, "file not found") from None
+    except (EOFError, UnicodeDecodeError, gzip.BadGzipFile) as e:
+        raise FormatError(path, None, f"cannot read gzip ({e})") from None
     except OSError as e:
         raise FormatError(path, None, f"cannot read ({e.strerror})") from None
     try:
@@ -60,7 +71,17 @@ def _reject_constant(name: str) -> float:
 
 
 def require(obj: Any, key: str, path: Path, field: str) -> Any:
-    """Return ``obj[key]``; a missing key or a non-object is a FormatError."""
+    """``obj[key]`` of a parsed JSON object.
+
+    Args:
+        obj: the parsed object.
+        key: the key.
+        path: the file, for the message.
+        field: the object's field path, for the message.
+
+    Raises:
+        FormatError: a missing key or a non-object.
+    """
     if not isinstance(obj, dict):
         raise FormatError(path, field, f"expected a JSON object, got {type(obj).__name__}")
     if key not in obj:
@@ -73,7 +94,17 @@ def _join(field: str, key: str) -> str:
 
 
 def as_int(value: Any, path: Path, field: str, minimum: int | None = None) -> int:
-    """An integer (JSON ints, or integral floats such as 3.0)."""
+    """An integer (JSON ints, or integral floats such as 3.0).
+
+    Args:
+        value: the parsed value.
+        path: the file, for the message.
+        field: the field path, for the message.
+        minimum: the least value allowed, or None.
+
+    Raises:
+        FormatError: not an integer, or below ``minimum``.
+    """
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise FormatError(path, field, f"expected an integer, got {value!r}")
     if isinstance(value, float) and (not math.isfinite(value) or value != int(value)):
@@ -85,7 +116,17 @@ def as_int(value: Any, path: Path, field: str, minimum: int | None = None) -> in
 
 
 def as_float(value: Any, path: Path, field: str, positive: bool = False) -> float:
-    """A finite float (optionally > 0)."""
+    """A finite float.
+
+    Args:
+        value: the parsed value.
+        path: the file, for the message.
+        field: the field path, for the message.
+        positive: require > 0.
+
+    Raises:
+        FormatError: not a finite number, or not > 0 with ``positive``.
+    """
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise FormatError(path, field, f"expected a number, got {value!r}")
     value = float(value)
@@ -100,6 +141,9 @@ def as_array(value: Any, shape: tuple[int, ...], path: Path, field: str) -> np.n
     """A finite float64 array of ``shape``; a flat list of the right length is reshaped.
 
     Row-major order, as BOP stores ``cam_K`` and ``cam_R_m2c``.
+
+    Raises:
+        FormatError: not numbers, non-finite, or another size.
     """
     try:
         arr = np.asarray(value, dtype=np.float64)
@@ -121,7 +165,14 @@ def check_rotation(R: np.ndarray, path: Path, field: str, tol: float = ROTATION_
     """Check that the 3x3 ``R`` is a proper rotation: |R^T R - I|_max <= tol, det(R) > 0.
 
     In plain floats (every results row and GT instance passes here; numpy's small-matrix
-    calls cost more than the arithmetic)."""
+    calls cost more than the arithmetic).
+
+    Returns:
+        ``R`` itself.
+
+    Raises:
+        FormatError: not a proper rotation within ``tol``.
+    """
     (a, b, c), (d, e, f), (g, h, i) = np.asarray(R, np.float64).tolist()
     # R^T R: the dot products of the columns (a, d, g), (b, e, h), (c, f, i)
     dev = max(abs(a * a + d * d + g * g - 1.0), abs(b * b + e * e + h * h - 1.0), abs(c * c + f * f + i * i - 1.0),
