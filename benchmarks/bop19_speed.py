@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -30,7 +31,9 @@ from evaluation import errors as E
 from evaluation.geometry.symmetry import symmetry_transforms
 from evaluation.geometry.transforms import axis_angle_to_matrix
 from evaluation.raster import CpuRenderer
-from evaluation.render import Renderer
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root
+from benchmarks.gl_render import Renderer  # noqa: E402
 
 LMO = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "lmo-dev"
 
@@ -82,7 +85,7 @@ def build(root: Path, n_images: int, n_scenes: int, seed: int = 0) -> list[bop.E
         bop.write_scene_gt(sdir / "scene_gt.json", gt)
         bop.write_scene_camera(sdir / "scene_camera.json", cams)
         bop.write_scene_gt_info(sdir / "scene_gt_info.json", infos_s)
-    bop.write_targets(root / "test_targets_bop19.json", targets)
+    bop.write_targets(bop.targets_path(root, "test"), targets)
     ren.close()
     return ests
 

@@ -100,7 +100,7 @@ def build(root: Path, copies: int, seed: int = 0) -> tuple[Path, int]:
             ests.append(bop.Estimate(s, im0, g.obj_id, float(rng.uniform()), R, g.t + rng.normal(0, 5, 3), t0))
     rng.shuffle(ests)
     shutil.rmtree(work)
-    bop.write_targets_bop24(root / "test_targets_bop24.json", images)
+    bop.write_targets_bop24(bop.targets_path(root, "test", protocol="bop24"), images)
     res = root / "bench_lmo-test.csv"  # the toolkit takes the dataset name (cap) from the file name
     bop.write_results(res, ests)
     return res, len(ests)

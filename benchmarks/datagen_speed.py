@@ -17,12 +17,8 @@ import numpy as np
 
 from datagen import pipeline
 from datagen.config import load_config
-from datagen.labels import Labeler
 from datagen.objects import sets
-from datagen.renderer import MitsubaRenderer, quad_mesh, room_quads
-from datagen.sampler import sample_scene
 from datagen.writer import SceneWriter
-from evaluation import bop
 
 
 def main() -> None:
@@ -30,47 +26,47 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--objects", type=int, default=10)
     a = ap.parse_args()
-    cfg = load_config(None, **{"objects.per_scene": (a.objects, a.objects), "objects.distractors": (0, 0),
-                               "camera.distance": (700.0, 800.0), "camera.elevation": (60.0, 75.0),
-                               "camera.look_at_jitter": 0.0})
+    base = {"objects.per_scene": (a.objects, a.objects), "objects.distractors": (0, 0),
+            "camera.distance": (700.0, 800.0), "camera.elevation": (60.0, 75.0),
+            "camera.look_at_jitter": 0.0, "images_per_scene": a.repeats + 1}
     s = sets.resolve("builtin")
-    models = pipeline._models(str(s.models_dir), tuple(s.obj_ids))
-    w, h, K = pipeline.camera_matrix(cfg)
-    spec = sample_scene(np.random.default_rng([0, 0]), cfg, {i: models[i][:2] for i in s.obj_ids}, s.obj_ids,
-                        a.repeats + 1)
-    labeler = Labeler(w, h)
-    for inst in spec.instances:
-        v, f, _, d = models[inst.obj_id]
-        labeler.add_model(inst.obj_id, v, f, d)
-    surf = [quad_mesh(M) for _, _, M in room_quads(cfg.room.floor_size, cfg.room.wall_height, True)]
-    n_surf = labeler.set_surfaces(surf)
+
+    def scene(spp: int, max_depth: int, rr_depth: int) -> pipeline.Scene:
+        """Scene 0 of seed 0 (the same scene at every setting) for these render settings."""
+        cfg = load_config(None, **base, **{"render.spp": spp, "render.max_depth": max_depth,
+                                           "render.rr_depth": rr_depth})
+        job = pipeline.SceneJob("", "", 0, 0, cfg, str(s.models_dir), tuple(s.obj_ids),
+                                flat_shading=True)
+        return pipeline.setup_scene(job)
+
     times: dict[str, list[float]] = {"pbr16": [], "pbr64": [], "pbr64rr": [], "labels": []}
     n_view = []
     with tempfile.TemporaryDirectory() as tmp:
         writer = SceneWriter(Path(tmp), 0, 0.1, "jpg", {i: str(i) for i in s.obj_ids})
-        for name, spp, max_depth, rr_depth in (("pbr16", 16, 6, 5), ("pbr64", 64, 6, 5), ("pbr64rr", 64, 4, 2)):
-            pbr = MitsubaRenderer(w, h, K, spp, max_depth, rr_depth=rr_depth)
-            pbr.build(spec, {i: models[i][:3] for i in s.obj_ids}, cfg.room.floor_size, cfg.room.wall_height, True)
-            pbr.render(*spec.cameras[0], seed=1)  # warm-up: JIT compilation
-            for R_w2c, t_w2c in spec.cameras[1:]:
+        settings = (("pbr16", 16, 6, 5), ("pbr64", 64, 6, 5), ("pbr64rr", 64, 4, 2))
+        for name, spp, max_depth, rr_depth in settings:
+            sc = scene(spp, max_depth, rr_depth)
+            pipeline.render_rgb(sc, 0)  # warm-up: JIT compilation
+            for k in range(1, sc.n_images):
                 t0 = time.perf_counter()
-                pbr.render(R_w2c, t_w2c, seed=2)
+                pipeline.render_rgb(sc, k)
                 times[name].append(time.perf_counter() - t0)
-        rgb = np.zeros((h, w, 3), np.uint8)
-        for k, (R_w2c, t_w2c) in enumerate(spec.cameras):
+        rgb = np.zeros((sc.height, sc.width, 3), np.uint8)
+        for k, (R_w2c, t_w2c) in enumerate(sc.spec.cameras):
             t0 = time.perf_counter()
-            poses = [bop.GtPose(i.obj_id, R_w2c @ i.R, R_w2c @ i.t + t_w2c) for i in spec.instances]
-            lab = labeler.label([(p.obj_id, p.R, p.t) for p in poses], n_surf, R_w2c, t_w2c, K)
-            writer.add(k, rgb, lab, poses, K, R_w2c, t_w2c, depth_exr=True)
+            poses, lab = pipeline.render_labels(sc, k)
+            writer.add(k, rgb, lab, poses, sc.K, R_w2c, t_w2c, depth_exr=True)
             if k > 0:
                 times["labels"].append(time.perf_counter() - t0)
                 n_view.append(sum(g.px_count_visib > 0 for g in lab.gt_info))
     m = {k: statistics.median(v) for k, v in times.items()}
-    print(f"640x480, {len(spec.instances)} objects ({min(n_view)}-{max(n_view)} visible), medians of {a.repeats}:")
+    print(f"640x480, {len(sc.spec.instances)} objects ({min(n_view)}-{max(n_view)} visible), "
+          f"medians of {a.repeats}:")
     print(f"  PBR 16 spp:          {m['pbr16']:.3f} s")
     print(f"  PBR 64 spp:          {m['pbr64']:.3f} s  (max_depth 6, rr_depth 5, the defaults)")
     print(f"  PBR 64 spp, max_depth 4, rr_depth 2: {m['pbr64rr']:.3f} s")
-    print(f"  all labels + writes: {m['labels']:.3f} s  ({100 * m['labels'] / m['pbr64']:.1f} % of PBR at 64 spp)")
+    print(f"  all labels + writes: {m['labels']:.3f} s  "
+          f"({100 * m['labels'] / m['pbr64']:.1f} % of PBR at 64 spp)")
     print(f"  whole image at 64 spp with labels: {m['pbr64'] + m['labels']:.3f} s")
 
 

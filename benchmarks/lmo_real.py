@@ -28,7 +28,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from evaluation.bop import write_json
+from evaluation.bop import targets_path, write_json
 from prima6d.demo import Stage, console_script, execute
 
 
@@ -39,12 +39,13 @@ def real_copy(lmo: Path, dst: Path, obj_ids: list[int]) -> None:
     shutil.rmtree(tmp, ignore_errors=True)
     shutil.copytree(lmo, tmp, symlinks=True, copy_function=lambda s, d: Path(d).symlink_to(Path(s).resolve()),
                     ignore=shutil.ignore_patterns("*.json"))
+    targets = targets_path(lmo, "test")
     for src in lmo.rglob("*.json"):
         rel = src.relative_to(lmo)
         obj = json.loads(src.read_text())
         if rel.name == "scene_gt.json":
             obj = {k: [g for g in v if g["obj_id"] in obj_ids] for k, v in obj.items()}
-        elif rel.name == "test_targets_bop19.json":
+        elif src == targets:
             obj = [t for t in obj if t["obj_id"] in obj_ids]
         (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
         (tmp / rel).write_text(json.dumps(obj))

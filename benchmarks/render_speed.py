@@ -30,7 +30,9 @@ import numpy as np
 
 from evaluation import bop
 from evaluation.raster import CpuRenderer
-from evaluation.render import Renderer  # sets PYOPENGL_PLATFORM=egl unless set
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root
+from benchmarks.gl_render import Renderer  # noqa: E402  (sets PYOPENGL_PLATFORM=egl unless set)
 
 LMO_DEV = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "lmo-dev"
 

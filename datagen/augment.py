@@ -31,9 +31,9 @@ from typing import Annotated, Any, Literal
 import albumentations as A
 import cv2
 import numpy as np
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, ConfigDict, Field
 
-from prima6d_common.config import load_yaml
+from prima6d_common.config import ConfigError, StrictConfig, load_yaml
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 
@@ -66,8 +66,8 @@ U8 = Annotated[int, Field(ge=0, le=255)]
 Fill = Literal["black", "colour", "noise"]
 
 
-class _Op(BaseModel):
-    model_config = ConfigDict(extra="forbid", use_attribute_docstrings=True, frozen=True)
+class _Op(StrictConfig):
+    model_config = ConfigDict(use_attribute_docstrings=True)  # merged with StrictConfig's
     p: Prob = 0.0
     """Probability that the op is applied to an image."""
 
@@ -174,14 +174,14 @@ class BackgroundOp(_Op):
     """Sources, one picked uniformly per application; a ``background`` passed to the call wins."""
     colour: tuple[U8, U8, U8] | None = None
     """Constant RGB colour for source ``colour``; None draws a random colour each time."""
-    images: list[Path] = []
+    images: list[Path] = Field(default_factory=list)
     """Image files or folders of images for source ``images`` (relative to the cwd)."""
 
 
-class AugmentConfig(BaseModel):
+class AugmentConfig(StrictConfig):
     """The whole pipeline; an op left out is off. Unknown keys are errors."""
 
-    model_config = ConfigDict(extra="forbid", use_attribute_docstrings=True, frozen=True)
+    model_config = ConfigDict(use_attribute_docstrings=True)  # merged with StrictConfig's
     background: BackgroundOp = BackgroundOp()
     patches: PatchesOp = PatchesOp()
     dropout: DropoutOp = DropoutOp()
@@ -197,11 +197,15 @@ class AugmentConfig(BaseModel):
     jpeg: JpegOp = JpegOp()
 
 
-def load_config(path: str | Path) -> AugmentConfig:
+def load_config(path: str | Path, **overrides: object) -> AugmentConfig:
     """Read an augmentation YAML with the project's strict loader (duplicate keys and
-    unknown fields are errors); an empty file is the identity. Raises a one-line
-    ConfigError (a ValueError) naming the file and the field."""
-    return load_yaml(AugmentConfig, path)
+    unknown fields are errors), then apply dotted overrides such as ``{"blur.p": 0.5}``
+    (None values are skipped); an empty file is the identity.
+
+    Raises:
+        ConfigError: (a ValueError) in one line naming the file and the field.
+    """
+    return load_yaml(AugmentConfig, path, **overrides)
 
 
 # --------------------------------------------------------------------------- numpy ops
@@ -412,14 +416,20 @@ def _expand_images(paths: list[Path]) -> list[Path]:
         elif p.is_file():
             files.append(p)
         else:
-            raise ValueError(f"background image path {p} does not exist")
+            raise ConfigError(f"background image path {p} does not exist")
     return files
 
 
 def build(cfg: AugmentConfig) -> Augmenter:
-    """Build the pipeline. Raises ValueError when background source ``images`` has no files."""
+    """Build the pipeline.
+
+    Raises:
+        ConfigError: (a ValueError) when a ``background.images`` path does not exist, or
+            background source ``images`` is on and has no files.
+    """
     bg = cfg.background
     files = _expand_images(list(bg.images))
     if bg.p > 0 and "images" in bg.sources and not files:
-        raise ValueError("background source 'images' needs at least one image in background.images")
+        raise ConfigError("background source 'images' needs at least one image in "
+                          "background.images")
     return Augmenter(cfg, files)

@@ -1,4 +1,6 @@
-"""``datagen``: object sets (and, with the datagen issue, scene rendering)."""
+"""``datagen``: the command line of the data generator: object sets, ``render`` and
+``scan`` (a thin layer over :func:`datagen.pipeline.generate`), ``augment``,
+``primitives`` and ``gtinfo``. It parses options, shows progress and prints one line."""
 
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ from evaluation.geometry.symmetry import symmetry_class
 from prima6d_common.cli import run
 from prima6d_common.progress import progress
 
-from .config import ConfigError, load_config
+from .config import ConfigError
 from .objects import sets
 
 app = typer.Typer(help="Synthetic BOP data generation.", no_args_is_help=True, add_completion=False,
@@ -57,39 +59,37 @@ def _generate(out: Path, objects: str, obj_ids: list[int] | None, split: str, sc
               images_per_scene: int | None, config: Path | None, spp: int | None, width: int | None,
               height: int | None, seed: int, workers: int, scheduler: str | None, resume: bool,
               bop_root: Path | None, scan: bool) -> None:
-    import os
+    """``datagen render`` / ``scan``: :func:`datagen.pipeline.generate` with a progress bar."""
+    import contextlib
     import time
 
     from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
     from . import pipeline
 
-    cfg = load_config(config, **{"render.spp": spp, "camera.width": width, "camera.height": height,
-                                 "images_per_scene": images_per_scene})
-    obj_set = sets.resolve(objects, bop_root)
-    ids = tuple(obj_set.select(obj_ids))
-    out.mkdir(parents=True, exist_ok=True)
-    n_threads = max(1, (os.cpu_count() or 1) // workers) if workers > 1 else 0
-    # absolute paths: Dask workers may run in another working directory
-    jobs = pipeline.plan(out, split, scenes, resume, lambda s: pipeline.SceneJob(
-        str(out.resolve()), split, s, seed, cfg, str(Path(obj_set.models_dir).resolve()), ids,
-        obj_set.name == "builtin", n_threads, scan))
-    pipeline.write_dataset_files(out, obj_set.models_dir, obj_set.models_eval_dir, cfg)
-    n_images = len(jobs) * cfg.images_per_scene
-    start = time.perf_counter()
-    done = [0]
-    with progress(TextColumn("[bold]images"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.description}"),
-                  TimeElapsedColumn(), name="images") as prog:
-        task = prog.add_task("", total=n_images)
+    with contextlib.ExitStack() as stack:
+        bar: list = []  # (progress, task, start, images shown), opened when rendering starts
 
-        def tick(n: int) -> None:
-            done[0] += n
-            prog.update(task, advance=n, description=f"{pipeline.elapsed_rate(start, done[0]):.2f} img/s")
+        def tick(done: int, total: int) -> None:
+            if not bar:
+                prog = stack.enter_context(progress(
+                    TextColumn("[bold]images"), BarColumn(), MofNCompleteColumn(),
+                    TextColumn("{task.description}"), TimeElapsedColumn(), name="images"))
+                bar.extend([prog, prog.add_task("", total=total), time.perf_counter(), 0])
+            prog, task, start, shown = bar
+            if done > shown:
+                bar[3] = done
+                prog.update(task, advance=done - shown,
+                            description=f"{pipeline.elapsed_rate(start, done):.2f} img/s")
 
-        pipeline.run(jobs, workers, scheduler, progress=tick)
-    msg = f"wrote {done[0]} images in {len(jobs)} scenes to {out / split}"
-    if split.startswith("test"):
-        msg += (f"; {pipeline.write_targets(out, split)} targets in {bop.targets_path(out, split).name} "
+        overrides = {"render.spp": spp, "camera.width": width, "camera.height": height,
+                     "images_per_scene": images_per_scene}
+        s = pipeline.generate(out, objects, obj_ids, split, scenes, config, overrides=overrides,
+                              seed=seed, workers=workers, scheduler=scheduler, resume=resume,
+                              bop_root=bop_root, scan=scan, progress=tick)
+    msg = f"wrote {s.images} images in {s.scenes} scenes to {s.split_dir}"
+    if s.targets is not None:
+        msg += (f"; {s.targets} targets in {bop.targets_path(out, split).name} "
                 f"(images: {bop.targets_path(out, split, protocol='bop24').name})")
     typer.echo(msg)
 

@@ -73,10 +73,18 @@ def image_labels(lab: Labeler, objects: Sequence[tuple[int, np.ndarray, np.ndarr
                  depth: np.ndarray | None = None, delta: float = DELTA_MM) -> list[InstanceLabels]:
     """Masks and GtInfo of the GT instances of one image.
 
-    lab: a Labeler of the image size holding the objects' models (``add_model``);
-    objects: (obj_id, R_m2c (3, 3), t_m2c (3,) mm) in scene_gt order; K: (3, 3) px;
-    depth: (H, W) real depth in mm (0 = missing), or None for the z-buffer visibility;
-    delta: visibility tolerance in mm.
+    Args:
+        lab: a Labeler of the image size holding the objects' models (``add_model``).
+        objects: (obj_id, R_m2c (3, 3), t_m2c (3,) mm) in scene_gt order.
+        K: (3, 3) intrinsic matrix, px.
+        depth: (H, W) real depth, mm (0 = missing), or None for the z-buffer visibility.
+        delta: visibility tolerance, mm.
+
+    Returns:
+        One InstanceLabels per object, in order.
+
+    Raises:
+        ValueError: ``depth`` not of the image size.
     """
     H, W = lab.height, lab.width
     if depth is not None and depth.shape != (H, W):
@@ -149,10 +157,20 @@ def write_gt_info(dataset: str | Path, split: str, delta: float = DELTA_MM, over
                   progress: Callable[[int, int], None] | None = None) -> GtInfoSummary:
     """Write mask/, mask_visib/ and scene_gt_info.json for every scene of a split.
 
-    Scenes already complete are skipped unless ``overwrite``. ``progress(done, total)``
-    is called in images (skipped ones count as done). Raises FormatError (file and
-    field) on bad input (scene files, object ids and models before writing anything),
-    DatasetNotFoundError when the dataset, split or models folder is missing.
+    Args:
+        dataset: dataset folder.
+        split: the split.
+        delta: visibility tolerance, mm.
+        overwrite: redo scenes already complete (else they are skipped).
+        progress: progress(done, total), called in images (skipped ones count as done).
+
+    Returns:
+        What was done.
+
+    Raises:
+        FormatError: (file and field) bad input: scene files, object ids and models are
+            checked before anything is written.
+        DatasetNotFoundError: the dataset, split or models folder is missing.
     """
     if not delta >= 0:
         raise ValueError(f"delta must be >= 0 mm, got {delta}")

@@ -1,7 +1,9 @@
-"""Labels of a rendered image by rasterization (evaluation.render): exact z-depth of
-the whole scene, instance ids from ONE render of all surfaces (so visible masks never
-overlap), full silhouettes, BOP gt_info, COCO RLE and the x/y/z rotation-axis
-primitive images of PrimA6D (DESIGN.md geometry: flat colours on black, unoccluded).
+"""Labels of a rendered image by rasterization (:class:`evaluation.raster.CpuRenderer`,
+the numba CPU rasterizer; no OpenGL): exact z-depth of the whole scene, instance ids
+from ONE render of all surfaces (so visible masks never overlap), full silhouettes, BOP
+gt_info, COCO RLE and the x/y/z rotation-axis primitive images of PrimA6D (geometry of
+:mod:`evaluation.geometry.primitive` and ``docs/datagen.md``, "What a split contains":
+flat colours on black, unoccluded).
 
 Rasterizer model ids: objects use their obj_id; scene surfaces (distractors, floor,
 walls) SURFACE_ID + k; primitive boxes PRIMITIVE_ID + 4 obj_id + part.
@@ -33,7 +35,15 @@ class ImageLabels:
 
 
 def box_mesh(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Closed axis-aligned box (8 vertices, 12 outward triangles)."""
+    """Closed axis-aligned box mesh.
+
+    Args:
+        lo: (3,) min corner, mm.
+        hi: (3,) max corner, mm.
+
+    Returns:
+        (8, 3) vertices and (12, 3) faces, wound outward.
+    """
     v = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])], float)
     f = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
                   [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
@@ -41,7 +51,15 @@ def box_mesh(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def bbox(mask: np.ndarray, offset: tuple[int, int] = (0, 0)) -> tuple[int, int, int, int]:
-    """(x, y, w, h) of the set pixels (bop_toolkit calc_2d_bbox), (-1, -1, -1, -1) if none."""
+    """Bounding box of the set pixels (bop_toolkit calc_2d_bbox).
+
+    Args:
+        mask: (H, W) bool mask.
+        offset: (x0, y0) px added to the box (for a crop of a larger image).
+
+    Returns:
+        (x, y, w, h) px, or (-1, -1, -1, -1) when no pixel is set.
+    """
     ys, xs = np.nonzero(mask)
     if len(xs) == 0:
         return (-1, -1, -1, -1)
@@ -94,9 +112,20 @@ class Labeler:
     def full_silhouette(self, obj_id: int, R: np.ndarray, t: np.ndarray, K: np.ndarray,
                         roi: tuple[np.ndarray, tuple[int, int]] | None = None
                         ) -> tuple[np.ndarray, int, tuple[int, int, int, int]]:
-        """In-image mask, pixel count of the whole silhouette (also outside the image)
-        and its bbox in image coordinates (BOP: bbox_obj may extend past the border).
-        ``roi``: this pose's ``render_depth_roi`` if the caller has it already."""
+        """The silhouette of one object, also where it leaves the image.
+
+        Args:
+            obj_id: an added model.
+            R: (3, 3) model-to-camera rotation.
+            t: (3,) model-to-camera translation, mm.
+            K: (3, 3) intrinsic matrix, px.
+            roi: this pose's ``render_depth_roi`` if the caller has it already.
+
+        Returns:
+            The (H, W) bool in-image mask, the pixel count of the whole silhouette (also
+            outside the image) and its bbox (x, y, w, h) in image coordinates (BOP:
+            bbox_obj may extend past the border).
+        """
         crop, (x0, y0) = self.ren.render_depth_roi(obj_id, R, t, K) if roi is None else roi
         mask = np.zeros((self.height, self.width), bool)
         mask[y0:y0 + crop.shape[0], x0:x0 + crop.shape[1]] = crop > 0
@@ -116,8 +145,20 @@ class Labeler:
 
     def label(self, objects: list[tuple[int, np.ndarray, np.ndarray]], n_surfaces: int,
               R_w2c: np.ndarray, t_w2c: np.ndarray, K: np.ndarray, primitives: bool = True) -> ImageLabels:
-        """Labels of one view. objects: (obj_id, R_m2c, t_m2c mm) in instance order;
-        surfaces are in world coordinates and seen through (R_w2c, t_w2c)."""
+        """Labels of one view.
+
+        Args:
+            objects: (obj_id, R_m2c (3, 3), t_m2c (3,) mm) in instance order.
+            n_surfaces: the number of surfaces of :meth:`set_surfaces`.
+            R_w2c: (3, 3) world-to-camera rotation (the surfaces are in world
+                coordinates).
+            t_w2c: (3,) world-to-camera translation, mm.
+            K: (3, 3) intrinsic matrix, px.
+            primitives: also render the primitive images.
+
+        Returns:
+            The image's labels.
+        """
         scene = list(objects) + [(SURFACE_ID + k, R_w2c, t_w2c) for k in range(n_surfaces)]
         depth, inst = self.ren.render_instances(scene, K)
         masks, visib, infos, prims = [], [], [], []
@@ -136,8 +177,18 @@ class Labeler:
         return ImageLabels(depth=depth, masks=masks, masks_visib=visib, gt_info=infos, primitives=prims)
 
     def primitive_images(self, obj_id: int, R: np.ndarray, t: np.ndarray, K: np.ndarray) -> np.ndarray:
-        """(3, H, W, 3) uint8: for axis a, the cube (white) and the a-bar (red, green,
-        blue) at the object's pose, unoccluded by anything else, black elsewhere."""
+        """The three primitive images of one object.
+
+        Args:
+            obj_id: an object with primitive boxes (:meth:`add_primitive`).
+            R: (3, 3) model-to-camera rotation.
+            t: (3,) model-to-camera translation, mm.
+            K: (3, 3) intrinsic matrix, px.
+
+        Returns:
+            (3, H, W, 3) uint8: for axis a, the cube (white) and the a-bar (red, green,
+            blue) at the object's pose, unoccluded by anything else, black elsewhere.
+        """
         out = np.zeros((3, self.height, self.width, 3), np.uint8)
         base = PRIMITIVE_ID + 4 * obj_id
         for a in range(3):

@@ -14,7 +14,16 @@ from .config import NoiseConfig
 
 
 def noisy_depth(depth: np.ndarray, cfg: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
-    """(H, W) float32 mm -> noisy (H, W) float32 mm; 0 stays 0 (no measurement)."""
+    """Simulated sensor noise on a depth image.
+
+    Args:
+        depth: (H, W) float32 depth, mm (0 = no measurement).
+        cfg: the noise model (``labels.noise``).
+        rng: the random generator.
+
+    Returns:
+        (H, W) float32 noisy depth, mm; 0 stays 0.
+    """
     z = depth.astype(np.float64)
     valid = z > 0
     sigma = cfg.sigma_a + cfg.sigma_b * (z / 1000.0) ** 2

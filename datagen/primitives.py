@@ -15,9 +15,19 @@ from .labels import Labeler
 
 def write_primitives(dataset: str | Path, split: str, overwrite: bool = False,
                      progress: Callable[[int, int], None] | None = None) -> int:
-    """Render primitive_x|y|z/IMID_GTID.png for every GT instance of a split; returns
-    the number of instances written. Uses the dataset's models (diameters from
-    models_info.json) and each image's cam_K."""
+    """Render primitive_x|y|z/IMID_GTID.png for every GT instance of a split.
+
+    Uses the dataset's models (diameters from models_info.json) and each image's cam_K.
+
+    Args:
+        dataset: dataset folder.
+        split: the split.
+        overwrite: rewrite existing images.
+        progress: progress(done, total), called in scenes, or None.
+
+    Returns:
+        The number of instances written.
+    """
     dataset = Path(dataset)
     mdir = bop.models_dir(dataset)
     infos = bop.read_models_info(mdir / "models_info.json")

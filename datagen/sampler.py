@@ -14,14 +14,21 @@ from functools import lru_cache
 import numpy as np
 import trimesh
 
-from evaluation.geometry.transforms import axis_angle_to_matrix
+from evaluation.geometry.transforms import axis_angle_to_matrix, inv_T, look_at
 
 from .config import DatagenConfig
 
 
 @dataclass(frozen=True)
 class Instance:
-    """An annotated object instance: model-to-world pose and its material."""
+    """An annotated object instance.
+
+    Attributes:
+        obj_id: object id.
+        R: (3, 3) model-to-world rotation.
+        t: (3,) model-to-world translation, mm.
+        material: its material parameters.
+    """
 
     obj_id: int
     R: np.ndarray
@@ -40,7 +47,13 @@ class Distractor:
 
 @dataclass(frozen=True)
 class Light:
-    """A square area light facing down (centre mm, side mm, linear RGB radiance)."""
+    """A square area light facing down.
+
+    Attributes:
+        centre: (3,) centre, mm.
+        size: side, mm.
+        radiance: (3,) linear RGB radiance.
+    """
 
     centre: np.ndarray
     size: float
@@ -49,7 +62,18 @@ class Light:
 
 @dataclass
 class SceneSpec:
-    """Everything sampled for one scene (cameras: list of (R_w2c, t_w2c mm))."""
+    """Everything sampled for one scene.
+
+    Attributes:
+        instances: the annotated objects.
+        distractors: the unannotated occluders.
+        lights: the area lights.
+        env_radiance: environment radiance.
+        floor_texture: the floor's texture image.
+        wall_texture: the walls' texture image.
+        texture_scale: texture scale.
+        cameras: (R_w2c (3, 3), t_w2c (3,) mm) per image.
+    """
 
     instances: list[Instance]
     distractors: list[Distractor]
@@ -73,8 +97,16 @@ def _stable_poses_cached(vertices: bytes, faces: bytes, nv: int, nf: int):
 
 
 def stable_poses(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Resting poses of a mesh on the plane z = 0: transforms (k, 4, 4) and their
-    probabilities (k,) (trimesh's quasi-static analysis on the convex hull; cached)."""
+    """Resting poses of a mesh on the plane z = 0 (trimesh's quasi-static analysis on the
+    convex hull; cached).
+
+    Args:
+        vertices: (n, 3) vertices, mm.
+        faces: (m, 3) vertex indices.
+
+    Returns:
+        (k, 4, 4) transforms and (k,) their probabilities (summing to 1).
+    """
     v = np.ascontiguousarray(vertices, np.float64)
     f = np.ascontiguousarray(faces, np.int64)
     return _stable_poses_cached(v.tobytes(), f.tobytes(), len(v), len(f))
@@ -119,7 +151,15 @@ def sample_scene(rng: np.random.Generator, cfg: DatagenConfig, models: dict[int,
     interpenetration (disjoint vertical cylinders around their footprints), distractors,
     lights, materials, textures and ``n_images`` cameras.
 
-    models: obj_id -> (vertices (n, 3) mm, faces (m, 3)).
+    Args:
+        rng: the random generator.
+        cfg: the datagen configuration.
+        models: obj_id -> (vertices (n, 3) mm, faces (m, 3)).
+        obj_ids: the objects to place.
+        n_images: the number of cameras.
+
+    Returns:
+        The scene.
     """
     from .textures import texture
 
@@ -184,30 +224,26 @@ def sample_scene(rng: np.random.Generator, cfg: DatagenConfig, models: dict[int,
     return spec
 
 
-def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])
-            ) -> tuple[np.ndarray, np.ndarray]:
-    """OpenCV camera at ``eye`` looking at ``target`` (world z up): (R_w2c, t_w2c mm)."""
-    z = target - eye
-    z = z / np.linalg.norm(z)
-    x = np.cross(z, up)
-    if np.linalg.norm(x) < 1e-9:  # looking straight down or up
-        x = np.cross(z, np.array([0.0, 1.0, 0.0]))
-    x = x / np.linalg.norm(x)
-    y = np.cross(z, x)
-    R_c2w = np.stack([x, y, z], axis=1)
-    return R_c2w.T, -R_c2w.T @ eye
-
-
 def sample_camera(rng: np.random.Generator, cfg: DatagenConfig, target: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray]:
     """A camera on the shell around ``target`` (config distance and elevation ranges,
-    any azimuth), looking at a jittered target, rotated in-plane."""
+    any azimuth), looking at a jittered target, rotated in-plane.
+
+    Args:
+        rng: the random generator.
+        cfg: the datagen configuration.
+        target: (3,) world point, mm.
+
+    Returns:
+        R_w2c (3, 3) and t_w2c (3,) mm.
+    """
     cc = cfg.camera
     d = rng.uniform(*cc.distance)
     el = np.deg2rad(rng.uniform(*cc.elevation))
     az = rng.uniform(0, 2 * np.pi)
     aim = target + rng.normal(0, cc.look_at_jitter / np.sqrt(3), 3) * [1, 1, 0.5]
     eye = aim + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-    R, t = look_at(eye, aim)
+    T_w2c = inv_T(look_at(eye, aim))
+    R, t = T_w2c[:3, :3], T_w2c[:3, 3]
     roll = rot_z(np.deg2rad(rng.uniform(*cc.inplane)))  # about the camera's optical axis
     return roll @ R, roll @ t

@@ -97,7 +97,14 @@ class Config:
 
 
 def parse_metrics(spec: str) -> tuple[str, ...]:
-    """``bop``, ``all`` or a comma-separated list of METRICS."""
+    """Parse a metric specification.
+
+    Args:
+        spec: ``bop``, ``all`` or a comma-separated list of METRICS.
+
+    Returns:
+        The metric names.
+    """
     names = [s.strip() for s in spec.split(",") if s.strip()]
     if names == ["all"]:
         return METRICS[:1] + METRICS[4:]
@@ -187,9 +194,13 @@ def scene_errors(task: SceneTask) -> dict[str, list[dict]]:
     Kept: for each target (im_id, obj_id, inst_count), the inst_count estimates of highest
     score, or all of them when inst_count is 0 (bop_toolkit's n_top = 0, BOP24).
 
-    Returns ``{error type: [{"im_id", "obj_id", "est_id", "score", "errors": {gt_id: [values]}}]}``
-    (bop_toolkit's error-file records; est_id indexes the estimates of (image, object)
-    in file order).
+    Args:
+        task: the scene's targets, estimates, models and settings.
+
+    Returns:
+        ``{error type: [{"im_id", "obj_id", "est_id", "score", "errors": {gt_id: [values]}}]}``
+        (bop_toolkit's error-file records; est_id indexes the estimates of (image, object)
+        in file order).
     """
     sdir = bop.scene_dir(task.dataset, task.split, task.scene_id)
     scene_gt = bop.read_scene_gt(sdir / "scene_gt.json")
@@ -288,10 +299,24 @@ def _vsd_crops(depth: np.ndarray, est: tuple[np.ndarray, tuple[int, int]], gt: t
 def valid_gt(scene_gt: dict[int, list[bop.GtPose]], gt_info: dict[int, list[bop.GtInfo]] | None,
              targets: Iterable[tuple[int, int, int]], visib_min: float | None = None,
              gt_info_path: Path | None = None) -> dict[int, list[bool]]:
-    """Valid GT per image: visib_min None = BOP19's -1 rule (the inst_count most
-    visible instances of each target object); a number = target objects with
-    visib_fract > visib_min. Without scene_gt_info the -1 rule needs no ranking when
-    no target has more GT instances than inst_count; otherwise a FormatError."""
+    """Which GT instances of each image are valid (counted as targets).
+
+    Args:
+        scene_gt: per im_id, the GT poses of the scene.
+        gt_info: per im_id, the ``scene_gt_info`` records, or None when the file is missing.
+        targets: (im_id, obj_id, inst_count) of the scene's targets.
+        visib_min: None for BOP19's -1 rule (the inst_count most visible instances of each
+            target object); a number keeps the target objects' instances with
+            visib_fract > visib_min.
+        gt_info_path: the ``scene_gt_info`` path named in errors.
+
+    Returns:
+        Per im_id of a target, one flag per GT instance (in scene_gt order).
+
+    Raises:
+        FormatError: ``gt_info`` is None where it is needed: with ``visib_min``, or for the
+            -1 rule when a target has more GT instances than inst_count.
+    """
     tg: dict[int, dict[int, int]] = defaultdict(dict)
     for im_id, obj_id, n in targets:
         tg[im_id][obj_id] = n
@@ -327,9 +352,15 @@ def valid_gt(scene_gt: dict[int, list[bop.GtPose]], gt_info: dict[int, list[bop.
 
 
 def prepare(records: list[dict]) -> list[tuple[int, int, list[tuple[np.ndarray, np.ndarray]]]]:
-    """Error records grouped by (image, object), each group's estimates in decreasing
-    score (stable), each as (gt_ids (g,), errors (g, values)): done once, then matched
-    at every threshold."""
+    """Group error records for :func:`match` (done once, then matched at every threshold).
+
+    Args:
+        records: error records of one scene (as :func:`scene_errors` returns per type).
+
+    Returns:
+        ``(im_id, obj_id, estimates)`` per (image, object), the estimates in decreasing
+        score (stable), each as (gt_ids (g,), errors (g, values)).
+    """
     groups: dict[tuple[int, int], list[dict]] = defaultdict(list)
     for r in records:
         groups[(r["im_id"], r["obj_id"])].append(r)
@@ -346,12 +377,20 @@ def prepare(records: list[dict]) -> list[tuple[int, int, list[tuple[np.ndarray, 
 
 def match(records: list[dict] | list, valid: dict[int, list[bool]], value: int, threshold: float,
           scale: Callable[[int], float] = lambda obj_id: 1.0) -> dict[tuple[int, int], float]:
-    """Greedy BOP matching. Returns ``{(im_id, gt_id): error}`` of matched valid GT.
+    """Greedy BOP matching.
 
-    records: error records of one scene (or their ``prepare``d groups); value: index into
-    each error list (the VSD tau); scale(obj_id): factor applied to errors (1 / diameter,
-    640 / width). Each estimate, in decreasing score, takes the unmatched valid GT with
-    the lowest error if that error is below the threshold (strictly; ties: lowest gt id).
+    Each estimate, in decreasing score, takes the unmatched valid GT with the lowest error
+    if that error is below the threshold (strictly; ties: lowest gt id).
+
+    Args:
+        records: error records of one scene, or their groups from :func:`prepare`.
+        valid: per im_id, the valid-GT flags of :func:`valid_gt`.
+        value: index into each error list (the VSD tau).
+        threshold: correctness threshold, in the units of the scaled error.
+        scale: scale(obj_id), the factor applied to errors (1 / diameter, 640 / width).
+
+    Returns:
+        ``{(im_id, gt_id): error}`` of the matched valid GT.
     """
     groups = prepare(records) if records and isinstance(records[0], dict) else records
     matched: dict[tuple[int, int], float] = {}
@@ -393,12 +432,23 @@ def evaluate(dataset: str | Path, results: str | Path | list[bop.Estimate], spli
              progress: Callable[[int, int], None] | None = None) -> Scores:
     """Evaluate pose estimates on a BOP dataset.
 
-    dataset: dataset folder (with models_eval/ or models/, SPLIT/, test_targets_bop19.json);
-    results: a BOP19 results file (.csv/.json) or a list of Estimates; metrics: see METRICS;
-    workers: processes over scenes; scheduler: a Dask scheduler address (tcp://HOST:PORT)
-    to distribute scenes instead; cache_dir: per-scene error caches (resume);
-    symmetric: "bop" (ADD-S for objects with any symmetry) or "posecnn" (YCB-V list).
-    progress(done, total) is called after each scene.
+    Args:
+        dataset: dataset folder (with models_eval/ or models/, SPLIT/ and the targets
+            file).
+        results: a BOP19 results file (.csv/.json) or a list of Estimates.
+        split: the split to score.
+        metrics: metric names or specs (see METRICS and :func:`parse_metrics`).
+        targets_file: the targets file; None for the dataset's default.
+        workers: processes over scenes.
+        scheduler: a Dask scheduler address (tcp://HOST:PORT) to distribute scenes
+            instead.
+        cache_dir: per-scene error caches (resume); None for no caching.
+        symmetric: ``"bop"`` (ADD-S for objects with any symmetry) or ``"posecnn"``
+            (the YCB-V list).
+        progress: progress(done, total), called after each scene.
+
+    Returns:
+        The scores (recalls in [0, 1]), overall, per object and per scene.
     """
     dataset = Path(dataset)
     results_path = None if isinstance(results, list) else Path(results)
@@ -448,13 +498,26 @@ def compute_errors(dataset: Path, split: str, models_dir: Path, targets: dict[in
                    cache_dir: str | Path | None = None, workers: int = 1, scheduler: str | None = None,
                    progress: Callable[[int, int], None] | None = None, symmetric_ids: tuple[int, ...] = (),
                    vsd_delta: float = VSD_DELTA_DEFAULT, im_width: int = 640) -> dict[int, dict[str, list[dict]]]:
-    """Error records of every scene (``scene_errors``), from the caches where they exist.
+    """Error records of every scene (:func:`scene_errors`), from the caches where they exist.
 
-    targets / estimates: per scene id, the SceneTask targets (im_id, obj_id, inst_count) and
-    the estimates; sig: per error type, the cache key (see ``_signature``); cache_dir: the
-    per-scene caches (None: no caching); workers / scheduler: processes or a Dask
-    scheduler over scenes; progress(done, total) after each scene.
-    Returns ``{scene_id: {error type: records}}``.
+    Args:
+        dataset: dataset folder.
+        split: the split.
+        models_dir: the models' folder (models_eval/ or models/).
+        targets: per scene id, the SceneTask targets (im_id, obj_id, inst_count).
+        estimates: per scene id, the estimates.
+        error_types: the error types to compute.
+        sig: per error type, the cache key (see ``_signature``).
+        cache_dir: the per-scene caches; None for no caching.
+        workers: processes over scenes.
+        scheduler: a Dask scheduler address to distribute scenes instead.
+        progress: progress(done, total), called after each scene.
+        symmetric_ids: objects scored with ADD-S instead of ADD.
+        vsd_delta: VSD visibility tolerance, mm.
+        im_width: image width, px (MSPD is scaled by 640 / width).
+
+    Returns:
+        ``{scene_id: {error type: records}}``.
     """
     cache = Path(cache_dir) if cache_dir else None
     scenes = sorted(targets)

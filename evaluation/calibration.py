@@ -151,9 +151,20 @@ def _plain(x: Any) -> Any:
 
 def gt_keypoints(R_g: np.ndarray, t_g: np.ndarray, K: np.ndarray, diameter: float,
                  sym_R: np.ndarray | None = None, sym_t: np.ndarray | None = None) -> np.ndarray:
-    """GT keypoints in px, (S, 3, 14, 2): ``keypoints_3d(diameter)`` projected with the GT
-    pose R_g (3, 3), t_g (3,) mm composed with each symmetry (sym_R (S, 3, 3), sym_t (S, 3)
-    mm, identity first; default: identity only), i.e. x -> R_g (S_R x + S_t) + t_g."""
+    """GT keypoints: ``keypoints_3d(diameter)`` projected with the GT pose composed with
+    each symmetry, x -> R_g (S_R x + S_t) + t_g.
+
+    Args:
+        R_g: (3, 3) GT rotation.
+        t_g: (3,) GT translation, mm.
+        K: (3, 3) intrinsic matrix.
+        diameter: object diameter, mm.
+        sym_R: (S, 3, 3) symmetry rotations, identity first; None for the identity only.
+        sym_t: (S, 3) symmetry translations, mm.
+
+    Returns:
+        (S, 3, 14, 2) keypoints per symmetry and axis, px.
+    """
     if sym_R is None:
         sym_R, sym_t = np.eye(3)[None], np.zeros((1, 3))
     R_g, t_g = np.asarray(R_g, float), np.asarray(t_g, float)
@@ -166,12 +177,16 @@ def gt_keypoints(R_g: np.ndarray, t_g: np.ndarray, K: np.ndarray, diameter: floa
 def keypoint_errors(kp_pred: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, K: np.ndarray, diameter: float,
                     sym_R: np.ndarray | None = None, sym_t: np.ndarray | None = None,
                     joint: bool = False) -> np.ndarray:
-    """Keypoint error per axis in px, (3,).
+    """Keypoint error per axis: the mean distance of its 14 keypoints to the GT keypoints.
 
-    kp_pred: (3, 14, 2) predicted keypoints px. For each axis the mean distance of its 14
-    keypoints to the GT keypoints (see ``gt_keypoints``), minimised over the symmetry
-    transforms per axis, or with ``joint`` over one transform chosen for all three axes
-    (the one with the smallest summed error).
+    Args:
+        kp_pred: (3, 14, 2) predicted keypoints, px.
+        R_g, t_g, K, diameter, sym_R, sym_t: as for :func:`gt_keypoints`.
+        joint: minimise over one symmetry transform chosen for all three axes (the one
+            with the smallest summed error) instead of over the transforms per axis.
+
+    Returns:
+        (3,) errors per axis (x, y, z), px.
     """
     gt = gt_keypoints(R_g, t_g, K, diameter, sym_R, sym_t)
     d = np.linalg.norm(np.asarray(kp_pred, float)[None] - gt, axis=-1).mean(-1)  # (S, 3)
@@ -180,8 +195,19 @@ def keypoint_errors(kp_pred: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, K: np
 
 def match_gt(R_e: np.ndarray, t_e: np.ndarray, gts: Sequence[tuple[np.ndarray, np.ndarray]],
              pts: np.ndarray, sym_R: np.ndarray, sym_t: np.ndarray) -> int:
-    """Index of the GT pose (R (3, 3), t (3,) mm) in ``gts`` with the smallest MSSD to the
-    estimate (pts (n, 3) mm: model points or their hull; first one on ties)."""
+    """The GT pose with the smallest MSSD to the estimate.
+
+    Args:
+        R_e: (3, 3) estimated rotation.
+        t_e: (3,) estimated translation, mm.
+        gts: GT poses (R (3, 3), t (3,) mm).
+        pts: (n, 3) model points or their hull, mm.
+        sym_R: (S, 3, 3) symmetry rotations.
+        sym_t: (S, 3) symmetry translations, mm.
+
+    Returns:
+        The index into ``gts`` (the first one on ties).
+    """
     errs = [E.mssd(R_e, t_e, R, t, pts, sym_R, sym_t, convex_hull=False) for R, t in gts]
     return int(np.argmin(errs))
 
@@ -244,8 +270,20 @@ def estimate_errors(dataset: str | Path, estimates: Sequence[bop.Estimate], unce
                     ) -> tuple[list[EstimateError], list[str]]:
     """Errors of every estimate against its GT instance (see the module docstring).
 
-    Returns (records of the estimates whose object is in their image's GT, warnings
-    about the others). FormatError when an estimate's scene or image has no GT or camera.
+    Args:
+        dataset: dataset folder.
+        estimates: the estimates.
+        uncertainties: their sidecar records, in the same order.
+        split: the split.
+        joint: keypoint errors with one symmetry for all axes (see
+            :func:`keypoint_errors`).
+
+    Returns:
+        The records of the estimates whose object is in their image's GT, and warnings
+        about the others.
+
+    Raises:
+        FormatError: an estimate's scene or image has no GT or camera.
     """
     data = _data or _Data.open(dataset, split)
     out, unmatched = [], []
@@ -276,8 +314,16 @@ def estimate_errors(dataset: str | Path, estimates: Sequence[bop.Estimate], unce
 
 
 def spearman(x: np.ndarray, y: np.ndarray) -> Correlation | None:
-    """Spearman rank correlation of x (n,) and y (n,) over the pairs where both are finite;
-    None when fewer than 3 such pairs remain or rho is undefined (constant input)."""
+    """Spearman rank correlation over the pairs where both values are finite.
+
+    Args:
+        x: (n,) values.
+        y: (n,) values.
+
+    Returns:
+        rho, its p-value and the pairs used; None when fewer than 3 such pairs remain or
+        rho is undefined (constant input).
+    """
     x, y = np.asarray(x, float).ravel(), np.asarray(y, float).ravel()
     ok = np.isfinite(x) & np.isfinite(y)
     if ok.sum() < 3:
@@ -292,8 +338,17 @@ def spearman(x: np.ndarray, y: np.ndarray) -> Correlation | None:
 
 
 def removal_curve(order: np.ndarray, error: np.ndarray, fractions: np.ndarray) -> np.ndarray:
-    """Mean error of the rest after removing the first floor(f n) entries of ``order``
-    (indices into error (n,)), divided by the mean error of all -> (len(fractions),)."""
+    """Mean error of the rest after removing the first floor(f n) entries of ``order``,
+    divided by the mean error of all.
+
+    Args:
+        order: (n,) indices into ``error``, the first to be removed first.
+        error: (n,) errors.
+        fractions: (F,) removed fractions f, each < 1.
+
+    Returns:
+        (F,) the curve (zeros when the mean error is 0).
+    """
     n = len(error)
     e = np.asarray(error, float)[order]
     tail = np.cumsum(e[::-1])[::-1] / np.arange(n, 0, -1)  # tail[k] = mean(e[k:])
@@ -304,10 +359,18 @@ def removal_curve(order: np.ndarray, error: np.ndarray, fractions: np.ndarray) -
 
 def sparsification(uncertainty: np.ndarray, error: np.ndarray, fractions: np.ndarray | None = None
                    ) -> Sparsification | None:
-    """Sparsification curve of ``error`` (n,) ordered by ``uncertainty`` (n,) (highest
-    first, ties in input order; inf = most uncertain), the oracle curve ordered by the
-    error itself, and AUSE. Pairs with a NaN or a non-finite error are left out; None when
-    none remains. fractions: default 0, 0.02, ..., 0.98 (each < 1)."""
+    """Sparsification curve, oracle curve and AUSE.
+
+    Args:
+        uncertainty: (n,) uncertainties; removed highest first, ties in input order,
+            inf = most uncertain.
+        error: (n,) errors (the oracle curve removes them largest first).
+        fractions: (F,) removed fractions, each < 1; default 0, 0.02, ..., 0.98.
+
+    Returns:
+        The curves and AUSE over the pairs left after dropping those with a NaN
+        uncertainty or a non-finite error; None when none remains.
+    """
     f = FRACTIONS if fractions is None else np.asarray(fractions, float)
     u, e = np.asarray(uncertainty, float).ravel(), np.asarray(error, float).ravel()
     ok = ~np.isnan(u) & np.isfinite(e)
@@ -325,9 +388,19 @@ def sparsification(uncertainty: np.ndarray, error: np.ndarray, fractions: np.nda
 
 def repose(estimates: Sequence[bop.Estimate], uncertainties: Sequence[bop.Uncertainty], Ks: Sequence[np.ndarray],
            diameters: Sequence[float], sigma_o: float) -> tuple[list[bop.Estimate], int, int]:
-    """Algorithm 1 at ``sigma_o`` on the sidecar keypoints and sigmas, then PnP with each
-    estimate's K (3, 3); diameters in mm. Returns (new estimates with the same ids, score
-    and time, count without a valid axis, count where PnP failed)."""
+    """Algorithm 1 at ``sigma_o`` on the sidecar keypoints and sigmas, then PnP.
+
+    Args:
+        estimates: the estimates.
+        uncertainties: their sidecar records (keypoints, sigmas), same order.
+        Ks: (3, 3) intrinsic matrix of each estimate's image.
+        diameters: each estimate's object diameter, mm.
+        sigma_o: validity threshold of an axis (valid when sigma < sigma_o).
+
+    Returns:
+        The new estimates (same ids, score and time), the count without a valid axis and
+        the count where PnP failed.
+    """
     out, n_axis, n_pnp = [], 0, 0
     for e, u, K, d in zip(estimates, uncertainties, Ks, diameters, strict=True):
         sel = primitive.select_keypoints(u.keypoints, u.sigma, sigma_o, d)
@@ -346,8 +419,20 @@ def sigma_o_sweep(dataset: str | Path, estimates: Sequence[bop.Estimate], uncert
                   split: str = "test", metrics: Iterable[str] = ("mssd", "mspd"),
                   sigma_o_values: Iterable[float] | None = None, targets_file: str | Path | None = None,
                   _data: _Data | None = None) -> list[SweepPoint]:
-    """For each sigma_o (default SIGMA_O_VALUES): ``repose`` the estimates and score them
-    with ``bop19.evaluate`` (metrics as there; VSD needs depth images)."""
+    """For each sigma_o: :func:`repose` the estimates and score them with ``bop19.evaluate``.
+
+    Args:
+        dataset: dataset folder.
+        estimates: the estimates.
+        uncertainties: their sidecar records, same order.
+        split: the split.
+        metrics: as for ``bop19.evaluate`` (VSD needs depth images).
+        sigma_o_values: the thresholds; default SIGMA_O_VALUES.
+        targets_file: as for ``bop19.evaluate``.
+
+    Returns:
+        One point per sigma_o, in the given order.
+    """
     data = _data or _Data.open(dataset, split)
     Ks = [data.camera(i, e) for i, e in enumerate(estimates)]
     diams = [data.infos[e.obj_id].diameter for e in estimates]
@@ -454,10 +539,25 @@ def analyze(dataset: str | Path, results: str | Path | list[bop.Estimate],
             joint: bool = False, plots: bool = True) -> CalibrationReport:
     """The whole calibration analysis; writes OUT/calibration.json and the PNGs of PLOTS.
 
-    results: a BOP19 results file or a list of Estimates; uncertainty: its sidecar (path
-    or records in results order; default: ``bop.uncertainty_path(results)``). FormatError
-    (one line, naming file and field) for a sidecar that does not match the results, an
-    estimate whose image has no GT or camera, or an unknown object.
+    Args:
+        dataset: dataset folder.
+        results: a BOP19 results file or a list of Estimates.
+        uncertainty: its sidecar, a path or records in results order; default
+            ``bop.uncertainty_path(results)``.
+        out_dir: the output folder OUT.
+        split: the split.
+        metrics: the metrics of the sigma_o sweep (as for ``bop19.evaluate``).
+        sigma_o_values: the sweep's thresholds; default SIGMA_O_VALUES.
+        targets_file: as for ``bop19.evaluate``.
+        joint: keypoint errors with one symmetry for all axes.
+        plots: write the PNGs.
+
+    Returns:
+        The report (also written as calibration.json).
+
+    Raises:
+        FormatError: (one line, naming file and field) a sidecar that does not match the
+            results, an estimate whose image has no GT or camera, or an unknown object.
     """
     out_dir = Path(out_dir)
     ests = results if isinstance(results, list) else bop.read_results(results)

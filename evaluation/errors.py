@@ -38,19 +38,43 @@ from scipy.spatial import ConvexHull, cKDTree
 
 
 def transform(R: np.ndarray, t: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Points (n, 3) under pose(s) R (..., 3, 3), t (..., 3) -> (..., n, 3)."""
+    """Apply rigid pose(s) to points.
+
+    Args:
+        R: (..., 3, 3) rotation(s).
+        t: (..., 3) translation(s), mm.
+        pts: (n, 3) points, mm.
+
+    Returns:
+        (..., n, 3) ``R p + t`` for every point p, mm.
+    """
     return pts @ np.swapaxes(np.asarray(R), -1, -2) + np.asarray(t)[..., None, :]
 
 
 def project(pts_cam: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Camera-frame points (..., n, 3) -> pixel coordinates (..., n, 2) (bop_toolkit's
-    project_pts: K [R|t] p divided by z)."""
+    """Project camera-frame points to pixels (bop_toolkit's project_pts: K p divided by z).
+
+    Args:
+        pts_cam: (..., n, 3) camera-frame points, mm.
+        K: (3, 3) intrinsic matrix.
+
+    Returns:
+        (..., n, 2) pixel coordinates (u, v), px.
+    """
     p = pts_cam @ np.asarray(K).T
     return p[..., :2] / p[..., 2:3]
 
 
 def hull_points(pts: np.ndarray) -> np.ndarray:
-    """Vertices of the convex hull of pts (n, 3) (all points if the hull is degenerate)."""
+    """Vertices of the convex hull of a point set.
+
+    Args:
+        pts: (n, 3) points.
+
+    Returns:
+        (k, 3) the hull vertices in their original order, or all of ``pts`` when the hull
+        is degenerate (flat or tiny point sets).
+    """
     try:
         return pts[np.sort(ConvexHull(pts).vertices)]
     except Exception:  # flat or tiny point sets
@@ -61,13 +85,30 @@ def hull_points(pts: np.ndarray) -> np.ndarray:
 
 
 def add(R_e: np.ndarray, t_e: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """ADD in mm; poses (3, 3)/(3,) or batches (B, 3, 3)/(B, 3) -> () or (B,)."""
+    """ADD: mean distance of corresponding model points.
+
+    Args:
+        R_e, t_e: estimated pose, (3, 3) and (3,) mm, or a batch (B, 3, 3) and (B, 3).
+        R_g, t_g: GT pose, same shapes (batches broadcast against each other).
+        pts: (n, 3) model points, mm.
+
+    Returns:
+        () or (B,) ADD in mm.
+    """
     return np.linalg.norm(transform(R_e, t_e, pts) - transform(R_g, t_g, pts), axis=-1).mean(-1)
 
 
 def adds(R_e: np.ndarray, t_e: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """ADD-S in mm (nearest-neighbour distance from GT-posed to estimate-posed points);
-    poses (3, 3)/(3,) or batches (B, 3, 3)/(B, 3) -> () or (B,)."""
+    """ADD-S: mean nearest-neighbour distance from GT-posed to estimate-posed points.
+
+    Args:
+        R_e, t_e: estimated pose, (3, 3) and (3,) mm, or a batch (B, 3, 3) and (B, 3).
+        R_g, t_g: GT pose, same shapes (a batch of 1 is repeated against the other).
+        pts: (n, 3) model points, mm.
+
+    Returns:
+        () when both poses are single, else (B,) ADD-S in mm.
+    """
     single = np.ndim(R_e) == 2 and np.ndim(R_g) == 2
     pe = transform(np.asarray(R_e, float).reshape(-1, 3, 3), np.asarray(t_e, float).reshape(-1, 3), pts)
     pg = transform(np.asarray(R_g, float).reshape(-1, 3, 3), np.asarray(t_g, float).reshape(-1, 3), pts)
@@ -78,24 +119,57 @@ def adds(R_e: np.ndarray, t_e: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, pts
 
 def add_or_adds(R_e: np.ndarray, t_e: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, pts: np.ndarray,
                 symmetric: bool) -> np.ndarray:
-    """ADD(-S): ADD-S for objects flagged symmetric, ADD otherwise (mm)."""
+    """ADD(-S): ADD-S for objects flagged symmetric, ADD otherwise.
+
+    Args:
+        R_e, t_e, R_g, t_g, pts: as for :func:`add`.
+        symmetric: whether the object is symmetric.
+
+    Returns:
+        () or (B,) the error in mm.
+    """
     return adds(R_e, t_e, R_g, t_g, pts) if symmetric else add(R_e, t_e, R_g, t_g, pts)
 
 
 def rotation_error(R_e: np.ndarray, R_g: np.ndarray) -> np.ndarray:
-    """Angle of R_e R_g^T in degrees, (..., 3, 3) -> (...)."""
+    """Rotation error: the angle of R_e R_g^-1, acos((tr - 1) / 2) with the cosine clipped.
+
+    Args:
+        R_e: (..., 3, 3) estimated rotation(s).
+        R_g: (..., 3, 3) GT rotation(s).
+
+    Returns:
+        (...) angles in degrees, in [0, 180].
+    """
     cos = 0.5 * (np.trace(np.asarray(R_e) @ np.linalg.inv(R_g), axis1=-2, axis2=-1) - 1.0)
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
 def translation_error(t_e: np.ndarray, t_g: np.ndarray) -> np.ndarray:
-    """||t_e - t_g|| in mm, (..., 3) -> (...)."""
+    """Translation error ||t_e - t_g||.
+
+    Args:
+        t_e: (..., 3) estimated translation(s), mm.
+        t_g: (..., 3) GT translation(s), mm.
+
+    Returns:
+        (...) distances in mm.
+    """
     return np.linalg.norm(np.asarray(t_e) - np.asarray(t_g), axis=-1)
 
 
 def projection_error(R_e: np.ndarray, t_e: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, K: np.ndarray,
                      pts: np.ndarray) -> np.ndarray:
-    """Mean 2D distance of projected model points in px (bop_toolkit "proj")."""
+    """Mean 2D distance of projected model points (bop_toolkit "proj").
+
+    Args:
+        R_e, t_e, R_g, t_g: poses as for :func:`add`.
+        K: (3, 3) intrinsic matrix.
+        pts: (n, 3) model points, mm.
+
+    Returns:
+        () or (B,) mean distance in px.
+    """
     return np.linalg.norm(project(transform(R_e, t_e, pts), K) - project(transform(R_g, t_g, pts), K),
                           axis=-1).mean(-1)
 
@@ -107,14 +181,26 @@ def _sym_gt(R_g: np.ndarray, t_g: np.ndarray, sym_R: np.ndarray, sym_t: np.ndarr
 
 def mssd(R_e: np.ndarray, t_e: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, pts: np.ndarray,
          sym_R: np.ndarray, sym_t: np.ndarray, diameter: float | None = None, convex_hull: bool = True) -> float:
-    """MSSD in mm of one estimate against one GT pose.
+    """MSSD of one estimate against one GT pose.
 
-    sym_R (S, 3, 3), sym_t (S, 3): symmetry transforms (identity included), e.g. from
-    evaluation.geometry.symmetry.symmetry_transforms. With ``diameter``, the error is
-    inf when ||t_e - t_g|| >= diameter (bop_toolkit's shortcut). ``pts`` may already be
-    hull vertices (pass convex_hull=False to skip recomputing the hull). One compiled
-    pass per symmetry with bop_toolkit's arithmetic (``pose_error.mssd``: both posed
-    points, then the norm of their difference; a symmetry stops once it cannot win).
+    One compiled pass per symmetry with bop_toolkit's arithmetic (``pose_error.mssd``:
+    both posed points, then the norm of their difference; a symmetry stops once it
+    cannot win).
+
+    Args:
+        R_e, t_e: estimated pose, (3, 3) and (3,) mm.
+        R_g, t_g: GT pose, (3, 3) and (3,) mm.
+        pts: (n, 3) model points, mm; may already be hull vertices (then pass
+            ``convex_hull=False`` to skip recomputing the hull).
+        sym_R: (S, 3, 3) symmetry rotations (identity included), e.g. from
+            :func:`evaluation.geometry.symmetry.symmetry_transforms`.
+        sym_t: (S, 3) symmetry translations, mm.
+        diameter: object diameter, mm; when given, the error is inf once
+            ||t_e - t_g|| >= diameter (bop_toolkit's shortcut).
+        convex_hull: visit only the hull vertices of ``pts`` (same value).
+
+    Returns:
+        MSSD in mm (inf by the diameter shortcut).
     """
     if diameter is not None and np.linalg.norm(np.asarray(t_e) - np.asarray(t_g)) >= diameter:
         return math.inf
@@ -153,11 +239,22 @@ def _mssd_kernel(pts, R_e, t_e, Rs, ts):  # pragma: no cover - compiled
 
 def mspd(R_e: np.ndarray, t_e: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, K: np.ndarray, pts: np.ndarray,
          sym_R: np.ndarray, sym_t: np.ndarray) -> float:
-    """MSPD in px of one estimate against one GT pose (all model points).
+    """MSPD of one estimate against one GT pose (all model points).
 
     bop_toolkit's arithmetic (``misc.project_pts``): P = K [R | t], then (P [p; 1]) divided
     by its third row, for the estimate and for each symmetric GT pose; one fused compiled
     pass per symmetry, which stops once the symmetry cannot win.
+
+    Args:
+        R_e, t_e: estimated pose, (3, 3) and (3,) mm.
+        R_g, t_g: GT pose, (3, 3) and (3,) mm.
+        K: (3, 3) intrinsic matrix.
+        pts: (n, 3) model points, mm.
+        sym_R: (S, 3, 3) symmetry rotations (identity included).
+        sym_t: (S, 3) symmetry translations, mm.
+
+    Returns:
+        MSPD in px.
     """
     K = np.asarray(K, np.float64)
     Rs, ts = _sym_gt(np.asarray(R_g, np.float64), np.asarray(t_g, np.float64), sym_R, sym_t)
@@ -205,9 +302,18 @@ def _mspd_kernel(pts, P_e, P_s):  # pragma: no cover - compiled
 
 
 def sphere_projections_overlap(radius: float, t1: np.ndarray, t2: np.ndarray) -> bool:
-    """bop_toolkit's ``overlapping_sphere_projections``: whether the projections of two
-    spheres of ``radius`` (mm) centred at t1, t2 (camera frame) overlap (approximated:
-    distance of the normalized centre projections < radius (1/z1 + 1/z2))."""
+    """bop_toolkit's ``overlapping_sphere_projections``: whether two sphere projections overlap.
+
+    Approximated as bop_toolkit does: the distance of the normalized centre projections
+    is below radius (1/z1 + 1/z2).
+
+    Args:
+        radius: sphere radius, mm.
+        t1, t2: (3,) sphere centres in the camera frame, mm.
+
+    Returns:
+        Whether they overlap (False when a centre has z = 0).
+    """
     if t1[2] == 0 or t2[2] == 0:
         return False
     d = np.linalg.norm(t1[:2] / t1[2] - t2[:2] / t2[2])
@@ -215,10 +321,17 @@ def sphere_projections_overlap(radius: float, t1: np.ndarray, t2: np.ndarray) ->
 
 
 def depth_to_distance(depth: np.ndarray, K: np.ndarray, offset: tuple[int, int] = (0, 0)) -> np.ndarray:
-    """Distance from the camera centre (float64, mm) of each pixel of a depth image.
+    """Distance from the camera centre of each pixel of a depth image.
 
-    ``depth`` may be a crop whose top-left pixel is ``offset`` = (x0, y0) of the full
-    image; pixel (u, v) uses integer coordinates (u - cx) / fx as bop_toolkit does.
+    Pixel (u, v) uses integer coordinates (u - cx) / fx as bop_toolkit does.
+
+    Args:
+        depth: (h, w) z-depth, mm (0 = missing); may be a crop of the full image.
+        K: (3, 3) intrinsic matrix of the full image.
+        offset: (x0, y0) px, the crop's top-left pixel in the full image.
+
+    Returns:
+        (h, w) float64 distances, mm (0 where depth is 0).
     """
     h, w = depth.shape
     xs = (np.arange(offset[0], offset[0] + w) - K[0, 2]) / np.float64(K[0, 0])
@@ -230,14 +343,29 @@ def depth_to_distance(depth: np.ndarray, K: np.ndarray, offset: tuple[int, int] 
 def vsd(depth_test: np.ndarray, depth_est: np.ndarray, depth_gt: np.ndarray, K: np.ndarray, delta: float,
         taus: np.ndarray, diameter: float | None = None, cost: str = "step",
         offset: tuple[int, int] = (0, 0)) -> np.ndarray:
-    """VSD for each misalignment tolerance in ``taus`` -> (len(taus),).
+    """VSD for each misalignment tolerance in ``taus``.
 
-    depth_test: test depth (mm, 0 = missing); depth_est, depth_gt: rendered z-depth (mm,
-    0 = no object) of the model in the estimated and the GT pose. All three are crops of
-    the same window of the image with top-left pixel ``offset`` (any window containing
-    both renders gives the full-image result). delta: visibility tolerance (mm).
-    With ``diameter``, pixel distances are divided by it (BOP19: taus are fractions
-    of the diameter); otherwise taus are in mm. cost: "step" or "tlinear".
+    All three depth images are crops of the same window of the image with top-left pixel
+    ``offset`` (any window containing both renders gives the full-image result).
+
+    Args:
+        depth_test: (h, w) test depth, mm (0 = missing).
+        depth_est: (h, w) rendered z-depth of the model in the estimated pose, mm
+            (0 = no object).
+        depth_gt: (h, w) rendered z-depth of the model in the GT pose, mm (0 = no object).
+        K: (3, 3) intrinsic matrix of the full image.
+        delta: visibility tolerance, mm.
+        taus: (T,) misalignment tolerances: fractions of the diameter when ``diameter``
+            is given (BOP19), else mm.
+        diameter: object diameter, mm; when given, pixel distances are divided by it.
+        cost: ``"step"`` (BOP19) or ``"tlinear"`` (Hodan et al. 2016).
+        offset: (x0, y0) px, the window's top-left pixel.
+
+    Returns:
+        (T,) VSD in [0, 1] (all 1 when neither render is visible).
+
+    Raises:
+        ValueError: unknown ``cost``.
     """
     taus = np.atleast_1d(np.asarray(taus, dtype=np.float64))
     dist_test = depth_to_distance(depth_test, K, offset)
@@ -271,12 +399,18 @@ def vsd(depth_test: np.ndarray, depth_est: np.ndarray, depth_gt: np.ndarray, K: 
 def auc_adds(errors_mm: np.ndarray, max_error_m: float = 0.1) -> float:
     """YCB-Video AUC (PoseCNN's VOCap) of ADD or ADD-S errors.
 
-    errors_mm: (n,) errors in mm of all targets, inf for missing estimates. Errors are
-    converted to metres, those above ``max_error_m`` become inf, and the area under the
-    accuracy-threshold curve over [0, max_error_m] is normalized to [0, 1]. As in
-    PoseCNN's YCB-Video toolbox (the source of published numbers), each interval
+    Errors are converted to metres, those above ``max_error_m`` become inf, and the area
+    under the accuracy-threshold curve over [0, max_error_m] is normalized to [0, 1]. As
+    in PoseCNN's YCB-Video toolbox (the source of published numbers), each interval
     (d_{k-1}, d_k] between sorted errors is credited with the accuracy k / n reached at
     its right end (slightly above the exact integral for small n).
+
+    Args:
+        errors_mm: (n,) errors of all targets, mm, inf for missing estimates.
+        max_error_m: the curve's upper threshold, m.
+
+    Returns:
+        AUC in [0, 1] (0 for no targets or no finite error).
     """
     d = np.sort(np.asarray(errors_mm, dtype=np.float64) / 1000.0)
     n = len(d)

@@ -1,6 +1,6 @@
 """Exact depth and instance-mask rasterizer on the CPU (numba), without OpenGL.
 
-:class:`CpuRenderer` has the API and conventions of :class:`evaluation.render.Renderer`
+:class:`CpuRenderer` has the API and conventions of ``benchmarks.gl_render.Renderer``
 (they share :class:`RendererBase`, defined here with the checks and the image-rectangle
 logic, so that importing this module never loads OpenGL):
 
@@ -11,69 +11,44 @@ logic, so that importing this module never loads OpenGL):
 - Depth is camera-space z, 0 where nothing is hit; surfaces with z < clip_near or
   z > clip_far are clipped; both sides of every triangle are drawn; nearest wins.
 
-Method: numba kernels (``@njit(cache=True, nogil=True)``), float64 throughout, float32
-only on output; per mesh and render three passes:
+Guarantees:
 
-- Vertices (one vectorized pass): camera frame, projection to pixel-index coordinates
-  (U, V) = (u - 0.5, v - 0.5), in which pixel (x, y) samples (x, y), 1 / z, and integer
-  box codes (ceil / floor of U and V +- 1e-6 px, clipped to the rectangle asked for,
-  int16 packed in an int64); a face's box is their min / max over its vertices.
-- Faces (one branch-free pass): those with a pixel centre in their box that are not
-  culled (below) are listed; most sub-pixel triangles of a scanned model have none.
-- Listed triangles: coverage and depth at each pixel centre c of the box. Covered when
-  the three edge functions e_ij = (p_i - c) x (p_j - c) are all of one strict sign, or 0
-  on a top-left edge (inner normal pointing to +x, or to +y when horizontal). The two
-  triangles of a shared edge compute exactly negated values from the same vertex
-  coordinates, so a pixel centre on it is covered by exactly one of them: no cracks, no
-  double coverage, in either winding. Depth: the triangle plane's camera z along the
-  pixel ray, by perspective-correct barycentrics, 1 / z = sum_k e_k / z_k / sum_k e_k
-  (1 / z is affine in the image, so this is the ray-plane intersection, not an
-  approximation). Z-buffer in float64 (min); instances: the lowest object index among
-  the fragments at the minimum depth (GL's depth test GL_LESS does alike).
-- A mesh reaching z < clip_near or z > clip_far takes another face loop (``_clipped``):
-  triangles wholly nearer than clip_near or beyond clip_far are dropped, those crossing
-  the near plane are cut to their part at z >= clip_near (a fan of 1 or 2 triangles),
-  fragments beyond clip_far are dropped. Crossing points are computed from the edge's
-  lower vertex index, so the faces of a cut edge share them bit for bit.
-- Back-face culling, a speed-up only, is used where it cannot change the image: for a
-  mesh that is watertight after merging identical vertex positions and orientable
-  (checked once in :meth:`CpuRenderer.add_model`; a mesh that is not consistently wound,
-  as LM-O objects 5 and 10, gets per-face culling signs from a re-winding of its merged
-  copy, its faces unchanged; each connected component's orientation from its signed
-  volume, so inward-wound meshes cull correctly), and only in renders where every vertex
-  lies at z >= clip_near (the camera is then outside the mesh and nothing is
-  near-clipped); faces within a relative 1e-9 of edge-on are kept. A surface that
-  passes through itself (scanned LM-O objects 5 and 10 do, at a few folds) can show the
-  back of a face from outside: add_model finds self-intersections (pymeshlab) and
-  measures the winding number just inside each patch between them; faces whose inner
-  side can border the outside (winding number 0), and the self-intersecting faces
-  themselves, are never culled. The self-intersection test needs pymeshlab (the
-  ``eval-extra`` or ``datagen`` extra) and runs on meshes of up to
-  MAX_SELF_INTERSECTION_FACES faces; without it, or above that, no face of a mesh is
-  culled: the same images, rendered more slowly.
+- Coverage: a pixel centre is covered when the three edge functions of a triangle are
+  all of one strict sign, or 0 on a top-left edge; the two triangles of a shared edge
+  compute exactly negated values, so a centre on it is covered by exactly one of them
+  (no cracks, no double coverage, in either winding).
+- Depth: the triangle plane's camera z along the pixel ray (perspective-correct
+  barycentrics: the ray-plane intersection, not an approximation), z-buffer in float64,
+  float32 on output. Instances: the lowest object index among the fragments at the
+  minimum depth (as GL's depth test GL_LESS).
+- Clipping: triangles crossing the near plane are cut to their part at z >= clip_near;
+  fragments beyond clip_far are dropped; the faces of a cut edge share its crossing
+  point bit for bit.
+- Back-face culling, a speed-up only, is used only where it cannot change the image:
+  on meshes that are watertight (after merging identical vertex positions) and
+  orientable, checked once in :meth:`CpuRenderer.add_model` (an inconsistently wound
+  mesh, as LM-O objects 5 and 10, gets culling signs from a re-winding of its merged
+  copy, its faces unchanged), in renders where every vertex lies at z >= clip_near, and
+  never on faces within a relative 1e-9 of edge-on, on self-intersecting faces or on
+  faces whose inner side can border the outside (winding number 0). Finding
+  self-intersections needs pymeshlab (the ``eval-extra`` or ``datagen`` extra) and runs
+  on meshes of up to MAX_SELF_INTERSECTION_FACES faces; without it, or above that, no
+  face of the mesh is culled: the same images, rendered more slowly.
+- Determinism: images are bit-identical to the vectorized numpy reference rasterizer in
+  ``tests/evaluation/test_render.py`` (the kernels repeat its float64 operations one for
+  one) and do not depend on the machine (numba contracts no a * b + c into an FMA
+  without fastmath).
 
-The kernels repeat the float64 operations of the former vectorized numpy rasterizer one
-for one (``tests/evaluation/test_render.py`` keeps that implementation as the reference
-and compares them bit for bit): images are bit-identical to it, and do not depend on the
-machine (numba contracts no a * b + c into an FMA without fastmath).
-
-First-call cost: numba compiles a kernel on its first use, 3-4 s in all on this
-2-core machine (the near/far clipping loop, about 3 s more, and the re-winding of
-add_model, about 2 s, only when first needed); the machine code is cached on disk
-(``__pycache__`` beside this file, or ``NUMBA_CACHE_DIR``) and reused while this file is
-unchanged, so later processes only load it: about 0.3 s.
-
-Agreement with the GL ``Renderer`` (LM-O models, random poses): identical masks except
-at pixel centres within 1/256 px of a triangle edge, where Mesa's vertex snapping to
-1/256 px decides otherwise; depths within ~1e-5 relative (GL's float32 interpolation).
-
-Speed (``benchmarks/render_speed.py``, this 2-core machine, shared with other work):
-``render_depth_roi`` of the 8 LM-O models at their GT poses in test image 3 takes
-0.3-1.6 ms (sum 7.8 ms) in rounds of its own and 0.8-2.8 ms (sum 13.8 ms) interleaved
-with GL calls, which evict its meshes from the caches; the GL backend (llvmpipe) takes
-4-15 ms (sum 71 ms) for the same crops and 5-16 ms (sum 82 ms) for full frames. Cycling
-through the 8 models, as an evaluation does, about 1.1-1.6 ms per render: the passes
-over vertices and faces are bound by memory traffic once a mesh is out of the caches.
+Method: numba kernels (``@njit(cache=True, nogil=True)``), float64 throughout; per mesh
+and render three passes: vertices (one vectorized pass: camera frame, pixel-index
+coordinates (U, V) = (u - 0.5, v - 0.5), 1 / z and integer box codes, ceil / floor of
+U and V +- 1e-6 px clipped to the rectangle asked for), faces (one branch-free pass
+listing those with a pixel centre in their box that are not culled), then coverage and
+depth of the listed triangles at each pixel centre of their box. A mesh reaching
+z < clip_near or z > clip_far takes another face loop (``_clipped``). Kernels are
+compiled on first use and cached on disk (``__pycache__`` beside this file, or
+``NUMBA_CACHE_DIR``) while this file is unchanged. Compile and render times, and the
+agreement with the GL renderer, are in ``benchmarks/README.md`` (``render_speed.py``).
 """
 
 from __future__ import annotations
@@ -113,7 +88,18 @@ def _as_matrix(a, shape: tuple[int, ...], name: str) -> np.ndarray:
 
 
 def check_mesh(vertices, faces) -> tuple[np.ndarray, np.ndarray]:
-    """Checked (n, 3) float64 vertices (mm) and (m, 3) integer faces; raises ValueError."""
+    """Check a triangle mesh.
+
+    Args:
+        vertices: (n, 3) vertex positions, mm, n > 0.
+        faces: (m, 3) vertex indices, m > 0.
+
+    Returns:
+        The vertices as float64 and the faces.
+
+    Raises:
+        ValueError: wrong shapes, non-finite vertices or out-of-range indices.
+    """
     v = np.asarray(vertices, dtype=np.float64)
     if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
         raise ValueError(f"vertices must have shape (n, 3) with n > 0, got {v.shape}")
@@ -128,7 +114,14 @@ def check_mesh(vertices, faces) -> tuple[np.ndarray, np.ndarray]:
 
 
 def mesh_bounds(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(k, 3) convex-hull vertices and (8, 3) bounding-box corners (mm) of vertices ``v``."""
+    """Convex-hull vertices and bounding-box corners of a vertex set.
+
+    Args:
+        v: (n, 3) vertices, mm.
+
+    Returns:
+        (k, 3) hull vertices (all of ``v`` when degenerate) and (8, 3) box corners, mm.
+    """
     try:
         hull = v[ConvexHull(v).vertices] if len(v) > 8 else v
     except (QhullError, ValueError):  # flat or degenerate: all vertices bound it too
@@ -232,10 +225,18 @@ class RendererBase:
     # -- rendering -----------------------------------------------------------------
 
     def roi(self, obj_id: int, R: np.ndarray, t: np.ndarray, K: np.ndarray) -> Rect | None:
-        """Pixel rectangle ``(x0, y0, x1, y1)`` that the object can cover, None if none.
+        """Pixel rectangle that the object can cover.
 
-        R: (3, 3); t: (3,) mm; K: (3, 3) px. Conservative: it holds every rendered
-        pixel, with up to about one pixel of margin.
+        Conservative: it holds every rendered pixel, with up to about one pixel of margin.
+
+        Args:
+            obj_id: an added model.
+            R: (3, 3) model-to-camera rotation.
+            t: (3,) model-to-camera translation, mm.
+            K: (3, 3) intrinsic matrix, px.
+
+        Returns:
+            ``(x0, y0, x1, y1)`` (see :data:`Rect`), or None when it covers no pixel.
         """
         K, [(mesh, R, t)] = self._prepare([(obj_id, R, t)], K)
         return self._rect(mesh, R, t, K)
@@ -245,10 +246,20 @@ class RendererBase:
     ) -> tuple[np.ndarray, tuple[int, int]]:
         """Depth of one object cropped to the rectangle it can cover.
 
-        R: (3, 3) rotation model-to-camera; t: (3,) mm; K: (3, 3) px.
-        Returns ``(depth_crop, (x0, y0))``: depth_crop (h, w) float32 z in mm (0 where
-        the object is absent) equals ``full[y0:y0+h, x0:x0+w]`` of the full-frame
-        render, which is 0 elsewhere. An invisible object gives a (0, 0) crop at (0, 0).
+        Args:
+            obj_id: an added model.
+            R: (3, 3) model-to-camera rotation.
+            t: (3,) model-to-camera translation, mm.
+            K: (3, 3) intrinsic matrix, px.
+
+        Returns:
+            ``(depth_crop, (x0, y0))``: depth_crop (h, w) float32 z in mm (0 where the
+            object is absent) equals ``full[y0:y0+h, x0:x0+w]`` of the full-frame render,
+            which is 0 elsewhere. An invisible object gives a (0, 0) crop at (0, 0).
+
+        Raises:
+            KeyError: unknown ``obj_id``.
+            ValueError: malformed R, t or K.
         """
         K, [(mesh, R, t)] = self._prepare([(obj_id, R, t)], K)
         rect = self._rect(mesh, R, t, K)
@@ -260,11 +271,22 @@ class RendererBase:
     def render_depth(
         self, obj_id: int, R: np.ndarray, t: np.ndarray, K: np.ndarray, roi: bool = True
     ) -> np.ndarray:
-        """(H, W) float32 z-depth in mm of one object, 0 where it is absent.
+        """Full-frame z-depth of one object.
 
-        R: (3, 3) rotation model-to-camera; t: (3,) mm; K: (3, 3) px. With ``roi``
-        (default) only the rectangle the object can cover is rasterized; the result
-        is bit-identical to ``roi=False`` (the whole frame).
+        Args:
+            obj_id: an added model.
+            R: (3, 3) model-to-camera rotation.
+            t: (3,) model-to-camera translation, mm.
+            K: (3, 3) intrinsic matrix, px.
+            roi: rasterize only the rectangle the object can cover (bit-identical to
+                ``roi=False``, the whole frame).
+
+        Returns:
+            (H, W) float32 z in mm, 0 where the object is absent.
+
+        Raises:
+            KeyError: unknown ``obj_id``.
+            ValueError: malformed R, t or K.
         """
         if not roi:
             K, items = self._prepare([(obj_id, R, t)], K)
@@ -280,12 +302,20 @@ class RendererBase:
     ) -> tuple[np.ndarray, np.ndarray]:
         """One render of a scene of several objects, with nearest-surface ownership.
 
-        objects: list of ``(obj_id, R (3, 3), t (3,) mm)``; K: (3, 3) px.
-        Returns ``(depth, inst)``: depth (H, W) float32 z in mm of the nearest surface
-        (0 on background); inst (H, W) int32 index into ``objects`` of the object that
-        owns the pixel, -1 on background. Visible masks ``inst == i`` never overlap.
-        With ``roi`` only the union of the objects' rectangles is rasterized
-        (bit-identical to ``roi=False``).
+        Args:
+            objects: ``(obj_id, R (3, 3), t (3,) mm)`` per object, model to camera.
+            K: (3, 3) intrinsic matrix, px.
+            roi: rasterize only the union of the objects' rectangles (bit-identical to
+                ``roi=False``).
+
+        Returns:
+            ``(depth, inst)``: depth (H, W) float32 z in mm of the nearest surface (0 on
+            background); inst (H, W) int32 index into ``objects`` of the object that owns
+            the pixel, -1 on background. Visible masks ``inst == i`` never overlap.
+
+        Raises:
+            KeyError: an unknown obj_id.
+            ValueError: malformed objects or K.
         """
         K, items = self._prepare(list(objects), K)
         H, W = self.height, self.width
@@ -368,7 +398,7 @@ def _winding_flips(tm) -> np.ndarray | None:
     winding is consistent (face order kept), or None if it is not orientable.
 
     The result of trimesh.repair.fix_winding (up to flipping a whole component), without
-    its per-face-pair Python loop (about 5 s for a 45k-face LM-O model)."""
+    its per-face-pair Python loop (timed in benchmarks/README.md)."""
     pairs, edges = tm.face_adjacency, tm.face_adjacency_edges
     p, q = edges[:, 0:1], edges[:, 1:2]
 
@@ -535,7 +565,7 @@ def _vertices(vt, R, t, K, rect, F, code) -> None:
 
 @njit(**_JIT)
 def _range(a, n: int) -> tuple[float, float]:
-    """(min, max) of a[:n] (n >= 1), in four interleaved chains (4x faster than one)."""
+    """(min, max) of a[:n] (n >= 1), in four interleaved chains (for speed)."""
     lo0 = lo1 = lo2 = lo3 = hi0 = hi1 = hi2 = hi3 = a[0]
     k = 0
     while k + 4 <= n:
@@ -746,15 +776,23 @@ _NONE_C = np.zeros((0, 5))  # "no culling"
 
 
 class CpuRenderer(RendererBase):
-    """Exact depth / instance rasterizer on the CPU (numba), API and pixels of
-    :class:`Renderer`.
+    """Exact depth / instance rasterizer on the CPU (numba), API and pixels of the OpenGL
+    ``benchmarks.gl_render.Renderer``.
 
-    width, height: image size in px (at most 32000). clip_near, clip_far: clipping
-    distances along z (mm). Renders write no shared state (meshes are read only; kernel
-    scratch is per thread) and release the GIL, so one renderer may serve several threads
-    in parallel; close() only drops the meshes. The kernels are compiled on first use and
-    cached on disk (numba ``cache=True``): a few seconds the very first time, about 0.3 s
-    per new process after that (see the module docstring).
+    Renders write no shared state (meshes are read only; kernel scratch is per thread)
+    and release the GIL, so one renderer may serve several threads in parallel; close()
+    only drops the meshes. The kernels are compiled on first use and cached on disk
+    (numba ``cache=True``), then loaded by later processes (times in
+    ``benchmarks/README.md``).
+
+    Args:
+        width: image width, px (at most 32000).
+        height: image height, px (at most 32000).
+        clip_near: near clipping distance along z, mm.
+        clip_far: far clipping distance along z, mm.
+
+    Raises:
+        ValueError: an image size beyond 32000 px.
     """
 
     def __init__(self, width: int, height: int, clip_near: float = 10.0, clip_far: float = 10000.0):
@@ -778,9 +816,16 @@ class CpuRenderer(RendererBase):
     def add_model(self, obj_id: int, vertices: np.ndarray, faces: np.ndarray) -> None:
         """Store a triangle mesh under ``obj_id`` (replaces an existing one).
 
-        vertices: (n, 3) model coordinates in mm; faces: (m, 3) vertex indices. A mesh
-        that is watertight and orientable (identical vertex positions merged) gets
+        A mesh that is watertight and orientable (identical vertex positions merged) gets
         back-face culling data, re-wound first if its winding is not consistent.
+
+        Args:
+            obj_id: the model's id.
+            vertices: (n, 3) model coordinates, mm.
+            faces: (m, 3) vertex indices.
+
+        Raises:
+            ValueError: a malformed mesh (see :func:`check_mesh`).
         """
         v, f = check_mesh(vertices, faces)
         if len(v) >= 2**31:

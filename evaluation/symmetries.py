@@ -377,8 +377,15 @@ def _max_pair_distance(P, r):
 
 
 def diameter(vertices: np.ndarray) -> float:
-    """Max. distance between two vertices (mm), as bop_toolkit's calc_pts_diameter and
-    ``compute_model_info`` (over the convex-hull vertices), without the pairwise matrix."""
+    """Max. distance between two vertices, as bop_toolkit's calc_pts_diameter and
+    ``compute_model_info`` (over the convex-hull vertices), without the pairwise matrix.
+
+    Args:
+        vertices: (n, 3) vertices, mm.
+
+    Returns:
+        The diameter, mm.
+    """
     pts = np.asarray(vertices, dtype=np.float64)
     try:
         hull = pts[ConvexHull(pts).vertices] if len(pts) > 64 else pts
@@ -451,7 +458,15 @@ class MeshDistance:
 
 
 def surface_distances(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
-    """Exact distances (n,) mm of (n, 3) points (mm) to the surface of ``mesh``."""
+    """Exact distances of points to the surface of a mesh.
+
+    Args:
+        mesh: the mesh, mm.
+        points: (n, 3) points, mm.
+
+    Returns:
+        (n,) distances, mm.
+    """
     return MeshDistance(mesh.vertices, mesh.faces)(points)
 
 

@@ -84,9 +84,20 @@ def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: D
               seed: int = 0, device: torch.device | str = "cpu") -> dict:
     """Choose sigma_o for one object's network (see the module docstring).
 
-    Returns ``{"sigma_o", "n", "score" (at sigma_o), "score_all_axes" (at infinity),
-    "candidates": [{"sigma_o", "estimates", "score", "ar_mssd", "ar_mspd"}]}``: estimates
-    out of ``n`` crops, scores in [0, 1].
+    Args:
+        net: the object's network.
+        dataset: dataset folder.
+        split: the split whose crops it is calibrated on.
+        obj_id: the object.
+        cfg: the data configuration (crops).
+        n: the number of crops.
+        seed: seed of the crop sample.
+        device: torch device.
+
+    Returns:
+        ``{"sigma_o", "n", "score" (at sigma_o), "score_all_axes" (at infinity),
+        "candidates": [{"sigma_o", "estimates", "score", "ar_mssd", "ar_mspd"}]}``:
+        estimates out of ``n`` crops, scores in [0, 1].
     """
     from .online import OnlineCrops, camera_matrix
 

@@ -132,6 +132,16 @@ class ModelConfig(StrictConfig):
 
 
 def load_config(path: str | Path | None, **overrides: object) -> ModelConfig:
-    """Read and validate a model YAML config (None = defaults, the paper's settings), then
-    apply dotted overrides such as ``{"train.epochs": 3}``. Errors: ConfigError."""
+    """Read and validate a model YAML config, then apply dotted overrides.
+
+    Args:
+        path: the YAML file; None for the defaults (the paper's settings).
+        **overrides: dotted keys such as ``{"train.epochs": 3}``.
+
+    Returns:
+        The validated configuration.
+
+    Raises:
+        ConfigError: naming the file and the field.
+    """
     return load_yaml(ModelConfig, path, **overrides)

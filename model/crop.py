@@ -20,11 +20,19 @@ BOX_SCALE = 1.2
 def crop_box(bbox_xywh: tuple[float, float, float, float] | np.ndarray, scale: float = BOX_SCALE,
              rng: np.random.Generator | None = None, shift: float = 0.0, zoom: float = 0.0
              ) -> np.ndarray:
-    """Square crop ``(u0, v0, side)`` (px) around a BOP box ``(x, y, w, h)``.
+    """Square crop around a BOP box.
 
-    side = scale x max(w, h) (at least 1 px). With ``rng``, the centre moves by up to
-    ``shift`` x side in each direction and the side is multiplied by a factor in
-    ``[1 - zoom, 1 + zoom]`` (training jitter); without, the crop is centred.
+    Args:
+        bbox_xywh: the box ``(x, y, w, h)``, px.
+        scale: side = scale x max(w, h) (at least 1 px).
+        rng: with it, the centre moves by up to ``shift`` x side in each direction and
+            the side is multiplied by a factor in ``[1 - zoom, 1 + zoom]`` (training
+            jitter); without, the crop is centred.
+        shift: the largest centre shift, a fraction of the side.
+        zoom: the largest relative change of the side.
+
+    Returns:
+        ``(u0, v0, side)``, px.
     """
     x, y, w, h = (float(v) for v in bbox_xywh)
     cx, cy = x + 0.5 * w, y + 0.5 * h
@@ -45,9 +53,17 @@ def _affine(box: np.ndarray, size: int) -> np.ndarray:
 
 
 def crop_image(image: np.ndarray, box: np.ndarray, size: int = 64, nearest: bool = False) -> np.ndarray:
-    """Resample ``image`` (H, W[, C]) inside ``box`` to (size, size[, C]); outside is 0.
+    """Resample an image inside a crop box; outside the image is 0.
 
-    Bilinear (``nearest=False``, for RGB and primitives) or nearest (masks, depth).
+    Args:
+        image: (H, W[, C]) image.
+        box: ``(u0, v0, side)`` px (:func:`crop_box`).
+        size: crop side, px.
+        nearest: nearest-neighbour sampling (masks, depth) instead of bilinear (RGB and
+            primitives).
+
+    Returns:
+        (size, size[, C]) crop, same dtype.
     """
     flags = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
     return cv2.warpAffine(image, _affine(box, size), (size, size), flags=flags,
@@ -55,12 +71,30 @@ def crop_image(image: np.ndarray, box: np.ndarray, size: int = 64, nearest: bool
 
 
 def to_crop(points: np.ndarray, box: np.ndarray, size: int = 64) -> np.ndarray:
-    """Full-image points (..., 2) px to crop pixels (..., 2)."""
+    """Map full-image points to crop pixels.
+
+    Args:
+        points: (..., 2) image points, px.
+        box: ``(u0, v0, side)`` px.
+        size: crop side, px.
+
+    Returns:
+        (..., 2) crop points, px.
+    """
     u0, v0, side = (float(v) for v in box)
     return (np.asarray(points, np.float64) - [u0, v0]) * (size / side)
 
 
 def to_image(points: np.ndarray, box: np.ndarray, size: int = 64) -> np.ndarray:
-    """Crop pixels (..., 2) back to full-image points (..., 2) px."""
+    """Map crop pixels back to full-image points.
+
+    Args:
+        points: (..., 2) crop points, px.
+        box: ``(u0, v0, side)`` px.
+        size: crop side, px.
+
+    Returns:
+        (..., 2) image points, px.
+    """
     u0, v0, side = (float(v) for v in box)
     return np.asarray(points, np.float64) * (side / size) + [u0, v0]

@@ -74,8 +74,18 @@ def object_diameters(dataset: str | Path) -> dict[int, float]:
 
 def index_instances(dataset: str | Path, split: str, obj_ids: list[int] | None = None,
                     min_visib_fract: float = 0.0, min_px: int = 1) -> list[Instance]:
-    """Every GT instance of ``obj_ids`` (all when None) in a split, in scene/image/gt order,
-    that is at least ``min_visib_fract`` visible with ``min_px`` visible pixels."""
+    """The GT instances of a split that are visible enough.
+
+    Args:
+        dataset: dataset folder.
+        split: the split.
+        obj_ids: the objects; None for all.
+        min_visib_fract: the least visible fraction.
+        min_px: the least number of visible pixels.
+
+    Returns:
+        The instances, in scene / image / gt order.
+    """
     out: list[Instance] = []
     split_dir(dataset, split)  # clear error for a missing split
     for sid in list_scenes(dataset, split):
@@ -105,7 +115,12 @@ def index_instances(dataset: str | Path, split: str, obj_ids: list[int] | None =
 
 
 def check_primitives(dataset: str | Path, split: str, instances: list[Instance]) -> None:
-    """MissingPrimitivesError unless every instance has its three primitive images."""
+    """Check that every instance has its three primitive images.
+
+    Raises:
+        MissingPrimitivesError: one is missing (the message names the command to make
+            them).
+    """
     for inst in instances:
         for a in AXES:
             p = image_path(inst.scene, f"primitive_{a}", inst.im_id, inst.gt_id)
@@ -117,7 +132,19 @@ def check_primitives(dataset: str | Path, split: str, instances: list[Instance])
 
 def keypoint_targets(R: np.ndarray, t: np.ndarray, K: np.ndarray, diameter: float, box: np.ndarray,
                      size: int) -> np.ndarray:
-    """(3, 14, 2) primitive keypoints of the pose (R, t) in crop px."""
+    """Primitive keypoints of a pose in crop pixels.
+
+    Args:
+        R: (3, 3) model-to-camera rotation.
+        t: (3,) model-to-camera translation, mm.
+        K: (3, 3) intrinsic matrix, px.
+        diameter: object diameter, mm.
+        box: crop box ``(u0, v0, side)``, px.
+        size: crop side, px.
+
+    Returns:
+        (3, 14, 2) keypoints, crop px.
+    """
     kp = project(transform(R, t, keypoints_3d(diameter).reshape(-1, 3)), K).reshape(3, -1, 2)
     return to_crop(kp, box, size)
 
@@ -129,8 +156,18 @@ def load_augmenter(path: Path | None) -> Augmenter | None:
 
 def crop_item(rgb: np.ndarray, prims: np.ndarray, kp: np.ndarray, box: np.ndarray, index: int
               ) -> dict[str, torch.Tensor]:
-    """A training item from a (S, S, 3) uint8 RGB crop, its (3, S, S, 3) uint8 primitives,
-    (3, 14, 2) keypoints (crop px) and box (u0, v0, side): see :class:`CropDataset`."""
+    """A training item (see :class:`CropDataset`).
+
+    Args:
+        rgb: (S, S, 3) uint8 RGB crop.
+        prims: (3, S, S, 3) uint8 primitive crops.
+        kp: (3, 14, 2) keypoints, crop px.
+        box: ``(u0, v0, side)``, px.
+        index: the instance index.
+
+    Returns:
+        The item's tensors.
+    """
     return {
         "crop": torch.from_numpy(rgb).permute(2, 0, 1).float().div_(255),
         "primitives": torch.from_numpy(prims).permute(0, 3, 1, 2).float().div_(255),
@@ -191,8 +228,20 @@ class CropDataset(Dataset):
 
 
 def class_map(scene: Path, im_id: int, obj_ids: list[int], gts: list, shape: tuple[int, int]) -> np.ndarray:
-    """(H, W) int64 label image: 0 background, 1 + obj_ids.index(obj) on each visible mask
-    (visible masks of a datagen scene never overlap; elsewhere the later instance wins)."""
+    """Class label image of a scene image.
+
+    Args:
+        scene: the scene folder.
+        im_id: image id.
+        obj_ids: the classes' objects.
+        gts: the image's GT poses (scene_gt order).
+        shape: (H, W).
+
+    Returns:
+        (H, W) int64 labels: 0 background, 1 + obj_ids.index(obj) on each visible mask
+        (visible masks of a datagen scene never overlap; elsewhere the later instance
+        wins).
+    """
     out = np.zeros(shape, np.int64)
     for gt_id, gt in enumerate(gts):
         if gt.obj_id in obj_ids:

@@ -31,10 +31,18 @@ class IcpResult:
 
 
 def backproject(depth: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
-    """Camera-frame points (N, 3) mm of the pixels with depth > 0 (inside ``mask``).
+    """Back-project the pixels with depth > 0 to camera-frame points.
 
-    depth: (H, W) z in mm. Pixel (x, y) is the ray through (x + 0.5, y + 0.5), as the
-    project's renderer samples it.
+    Pixel (x, y) is the ray through (x + 0.5, y + 0.5), as the project's renderer samples
+    it.
+
+    Args:
+        depth: (H, W) z-depth, mm.
+        K: (3, 3) intrinsic matrix, px.
+        mask: (H, W) bool; only its pixels are used (None: all).
+
+    Returns:
+        (N, 3) points, mm.
     """
     valid = depth > 0
     if mask is not None:
@@ -48,7 +56,16 @@ def backproject(depth: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None
 
 
 def sample_surface(mesh: trimesh.Trimesh, n: int = 4000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """(points (n, 3) mm, unit normals (n, 3)) sampled uniformly by area, deterministically."""
+    """Surface samples of a mesh, uniform by area and deterministic.
+
+    Args:
+        mesh: the model, mm.
+        n: the number of samples.
+        seed: the sampling seed.
+
+    Returns:
+        (points (n, 3) mm, unit normals (n, 3)).
+    """
     pts, face = trimesh.sample.sample_surface(mesh, n, seed=seed)
     return np.asarray(pts, np.float64), np.asarray(mesh.face_normals[face], np.float64)
 
@@ -66,17 +83,36 @@ class ModelSurface:
 
 
 def front_facing(surface: ModelSurface, R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """(n,) bool: the samples whose normal faces the camera at the pose (R, t) (model to camera)."""
+    """The samples whose normal faces the camera at a pose.
+
+    Args:
+        surface: the model's samples.
+        R: (3, 3) model-to-camera rotation.
+        t: (3,) model-to-camera translation, mm.
+
+    Returns:
+        (n,) bool.
+    """
     eye = -np.asarray(R, np.float64).T @ np.asarray(t, np.float64).reshape(3)  # camera centre, model frame
     return np.einsum("ij,ij->i", surface.normals, eye - surface.points) > 0
 
 
 def align_centroids(observed: np.ndarray, surface: ModelSurface, R: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """A translation (3,) mm that moves the centroid of the model surface facing the camera at
-    (R, t) onto the centroid of the observed points (N, 3) mm: a start for :func:`icp` when the
-    initial translation is farther off than its match gate (a poor single-view estimate).
-    The centroid of a partly occluded view is biased by up to the object's radius; ICP removes
-    that within its gate."""
+    """A translation that moves the centroid of the model surface facing the camera onto
+    the centroid of the observed points: a start for :func:`icp` when the initial
+    translation is farther off than its match gate (a poor single-view estimate). The
+    centroid of a partly occluded view is biased by up to the object's radius; ICP removes
+    that within its gate.
+
+    Args:
+        observed: (N, 3) camera-frame points, mm.
+        surface: the model's samples.
+        R: (3, 3) model-to-camera rotation.
+        t: (3,) model-to-camera translation, mm.
+
+    Returns:
+        (3,) translation, mm.
+    """
     R = np.asarray(R, np.float64)
     t = np.asarray(t, np.float64).reshape(3)
     front = front_facing(surface, R, t)
@@ -86,12 +122,22 @@ def align_centroids(observed: np.ndarray, surface: ModelSurface, R: np.ndarray, 
 
 def icp(observed: np.ndarray, surface: ModelSurface, R: np.ndarray, t: np.ndarray,
         max_distance: float, iterations: int = 30, tol: float = 1e-4) -> IcpResult:
-    """Point-to-plane ICP from the initial pose (R, t).
+    """Point-to-plane ICP from an initial pose.
 
-    observed: (N, 3) camera-frame points mm. max_distance: mm, matches farther away are
-    outliers in the first iteration; afterwards the gate shrinks to 3x the median match
-    distance (never below 1% of it). Stops when the update is below ``tol`` (rad and
-    mm / 100) or after ``iterations``.
+    Args:
+        observed: (N, 3) camera-frame points, mm.
+        surface: the model's samples.
+        R: (3, 3) initial model-to-camera rotation.
+        t: (3,) initial model-to-camera translation, mm.
+        max_distance: match gate of the first iteration, mm (farther matches are
+            outliers); afterwards the gate shrinks to 3x the median match distance (never
+            below 1% of it).
+        iterations: the most iterations.
+        tol: stop when the update is below it (rad and mm / 100).
+
+    Returns:
+        The refined pose, the inliers' RMS point-to-plane distance, their fraction and
+        the iterations run.
     """
     R = np.asarray(R, np.float64).copy()
     t = np.asarray(t, np.float64).reshape(3).copy()

@@ -82,11 +82,21 @@ def axis_reconstruction_loss(pred: Tensor, target: Tensor, alpha: float = 5.0,
 
 
 def axis_bce_loss(pred: Tensor, target: Tensor, fg_weight: float = 1.0) -> Tensor:
-    """Binary cross-entropy of one primitive image per sample: ``(B, C, H, W) x2 -> (B,)``,
-    the weighted mean over channels and pixels, the pixels of the primitive (any channel of
+    """Binary cross-entropy of one primitive image per sample.
+
+    The weighted mean over channels and pixels, the pixels of the primitive (any channel of
     the target above 0) weighted ``fg_weight`` and the black background 1. Unlike L_R it
     counts every pixel, so the background is learnt exactly rather than as a haze; the
-    weight keeps the few primitive pixels from being given up for it (see docs/model.md)."""
+    weight keeps the few primitive pixels from being given up for it (see docs/model.md).
+
+    Args:
+        pred: (B, C, H, W) predicted image in [0, 1].
+        target: (B, C, H, W) target image in [0, 1].
+        fg_weight: weight of the primitive's pixels.
+
+    Returns:
+        (B,) loss per sample.
+    """
     if pred.shape != target.shape or pred.ndim != 4:
         raise ValueError(f"pred and target must be equal (B, C, H, W), got "
                          f"{tuple(pred.shape)} and {tuple(target.shape)}")
@@ -159,7 +169,13 @@ def generator_loss(d_fake_logits: Tensor) -> Tensor:
 def discriminator_loss(d_real_logits: Tensor, d_fake_logits: Tensor) -> Tensor:
     """L_D = (BCE(D(real), 1) + BCE(D(fake), 0)) / 2, BCE with logits.
 
-    Pass ``D(fake.detach())`` so that L_D does not reach the generator.
+    Args:
+        d_real_logits: discriminator logits of real images, any shape.
+        d_fake_logits: discriminator logits of generated images; pass
+            ``D(fake.detach())`` so that L_D does not reach the generator.
+
+    Returns:
+        () scalar loss.
     """
     return 0.5 * (F.softplus(-d_real_logits).mean() + F.softplus(d_fake_logits).mean())
 
@@ -219,7 +235,15 @@ def keypoint_nll(kp_pred: Tensor, log_sigma: Tensor, kp_gt: Tensor, scale: float
 
 
 def keypoint_error_px(kp_pred: Tensor, kp_gt: Tensor) -> Tensor:
-    """Mean Euclidean keypoint error per axis, px: ``(B, 3, K, 2) x2 -> (B, 3)``."""
+    """Mean Euclidean keypoint error per axis.
+
+    Args:
+        kp_pred: (B, 3, K, 2) predicted keypoints, px.
+        kp_gt: (B, 3, K, 2) GT keypoints, px.
+
+    Returns:
+        (B, 3) mean error per axis, px.
+    """
     return (kp_pred - kp_gt).norm(dim=-1).mean(-1)
 
 

@@ -2,7 +2,8 @@
 
 Tensor conventions (kornia-like): images are ``(B, C, H, W)`` float tensors; the three
 primitive images of a crop are stacked as ``(B, 3 axes, 3 RGB, H, W)`` with the axes in the
-order x, y, z (DESIGN.md, "The rotation-axis primitive").
+order x, y, z (:mod:`evaluation.geometry.primitive`; ``docs/datagen.md``, "What a split
+contains").
 
 Keypoints are in crop pixel coordinates (px): x to the right, y down, the crop spanning
 ``[0, W] x [0, H]`` and the centre of pixel ``(row i, col j)`` lying at ``(j + 0.5, i + 0.5)``

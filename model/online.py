@@ -24,8 +24,8 @@ Route, one *sheet* per render call:
   object stand for occluders).
 
 So a crop has the real camera's off-axis perspective and resolution, and batching the
-instances of a sheet amortizes pyrender's fixed cost per call (~3 ms on llvmpipe, most of
-it the synchronous read-back, for any image up to 320 x 240).
+instances of a sheet amortizes pyrender's fixed cost per call (measured in
+``benchmarks/README.md``).
 """
 
 from __future__ import annotations
@@ -44,12 +44,13 @@ from torch.utils.data import IterableDataset, get_worker_info  # noqa: E402
 
 from datagen.augment import IMAGE_SUFFIXES  # noqa: E402
 from datagen.labels import PRIMITIVE_ID, Labeler, box_mesh  # noqa: E402
-from datagen.sampler import look_at, rot_z, stable_poses  # noqa: E402
+from datagen.sampler import rot_z, stable_poses  # noqa: E402
 from datagen.textures import texture  # noqa: E402
 from evaluation import bop  # noqa: E402
 from evaluation.errors import hull_points, project, transform  # noqa: E402
 from evaluation.geometry import primitive as P  # noqa: E402
 from evaluation.geometry.symmetry import canonical_rotations, symmetry_transforms  # noqa: E402
+from evaluation.geometry.transforms import look_at  # noqa: E402
 from prima6d_common.errors import UserError  # noqa: E402
 
 from .config import DataConfig, OnlineConfig  # noqa: E402
@@ -88,24 +89,43 @@ def random_rotations(rng: np.random.Generator, n: int) -> np.ndarray:
 
 def stable_rotations(rng: np.random.Generator, n: int, rests: np.ndarray, probs: np.ndarray,
                      elevation: tuple[float, float]) -> np.ndarray:
-    """(n, 3, 3) model-to-camera rotations of an object resting on a table (``rests``
-    (k, 4, 4) stable poses, picked by ``probs``) seen from an elevation in ``elevation``
-    (deg), a random azimuth and a random in-plane roll of +-30 deg."""
+    """Model-to-camera rotations of an object resting on a table, seen from a random
+    elevation and azimuth, with a random in-plane roll of +-30 deg.
+
+    Args:
+        rng: the random generator.
+        n: the number of rotations.
+        rests: (k, 4, 4) stable poses on the table.
+        probs: (k,) their probabilities.
+        elevation: (min, max) camera elevation, deg.
+
+    Returns:
+        (n, 3, 3) rotations.
+    """
     out = np.empty((n, 3, 3))
     for i in range(n):
         rest = rests[rng.choice(len(rests), p=probs)][:3, :3]
         yaw = rot_z(rng.uniform(0, 2 * np.pi))
         el = np.deg2rad(rng.uniform(*elevation))
-        look, _ = look_at(np.array([0.0, -np.cos(el), np.sin(el)]), np.zeros(3))  # world (z up) -> camera
+        eye = np.array([0.0, -np.cos(el), np.sin(el)])
+        look = look_at(eye, np.zeros(3))[:3, :3].T  # world (z up) -> camera
         out[i] = rot_z(rng.uniform(-np.pi / 6, np.pi / 6)) @ look @ yaw @ rest
     return out
 
 
 @dataclass
 class Sheet:
-    """One render: instance poses (R (n, 3, 3), t (n, 3) mm) in the camera K, the RGBA image
-    (H, W, 4) uint8 (colour premultiplied by alpha, alpha 0 off the objects) and the
-    primitive labels (3 axes, H, W) int32: 2 i on instance i's cube, 2 i + 1 on its bar, -1 elsewhere."""
+    """One render of a sheet of instances.
+
+    Attributes:
+        R: (n, 3, 3) model-to-camera rotations.
+        t: (n, 3) model-to-camera translations, mm.
+        K: (3, 3) intrinsic matrix, px.
+        rgba: (H, W, 4) uint8 image, colour premultiplied by alpha, alpha 0 off the objects.
+        prim_labels: (3 axes, H, W) int32 primitive labels: 2 i on instance i's cube,
+            2 i + 1 on its bar, -1 elsewhere.
+        boxes: (n, 4) int (x, y, w, h), the bbox of each projected model (BOP bbox_obj).
+    """
 
     R: np.ndarray
     t: np.ndarray
@@ -124,16 +144,26 @@ def _footprint(points: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray) 
 def sheet_poses(rng: np.random.Generator, cfg: OnlineConfig, extent: np.ndarray,
                 rotations: np.ndarray | None = None, tries: int = TRIES, margin: float = MARGIN,
                 symmetries: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Poses of one sheet, by dart throwing: ``tries`` candidates, each with its rotation
-    (``rotations[k]``, else uniform), a depth (camera z) uniform in ``cfg.distance`` and the
-    model origin at an image point uniform over the image. A candidate is kept when its footprint
-    (the image bounds of ``extent``, (k, 3) mm points bounding object and primitive, grown
-    by ``margin`` x its size on every side) lies inside the image and overlaps no kept one.
-    With ``symmetries`` (m, 3, 3), each rotation is first replaced by the representative
-    of its symmetry class (``canonical_rotations`` at its translation): the same object
-    surface, targets that the crop determines.
+    """Poses of one sheet, by dart throwing.
 
-    Returns (R (n, 3, 3), t (n, 3) mm), n >= 0 (0 when nothing fits).
+    Each of ``tries`` candidates has its rotation, a depth (camera z) uniform in
+    ``cfg.distance`` and the model origin at an image point uniform over the image. A
+    candidate is kept when its footprint (the image bounds of ``extent``, grown by
+    ``margin`` x its size on every side) lies inside the image and overlaps no kept one.
+
+    Args:
+        rng: the random generator.
+        cfg: the ``data.online`` configuration (camera, distances).
+        extent: (k, 3) points bounding object and primitive, mm.
+        rotations: (tries, 3, 3) candidate rotations; None for uniform ones.
+        tries: the number of candidates.
+        margin: footprint growth, a fraction of its size.
+        symmetries: (m, 3, 3) symmetry rotations; each rotation is first replaced by the
+            representative of its symmetry class (``canonical_rotations`` at its
+            translation): the same object surface, targets that the crop determines.
+
+    Returns:
+        (R (n, 3, 3), t (n, 3) mm), n >= 0 (0 when nothing fits).
     """
     K = camera_matrix(cfg)
     Kinv = np.linalg.inv(K)
@@ -160,9 +190,20 @@ def sheet_poses(rng: np.random.Generator, cfg: OnlineConfig, extent: np.ndarray,
 
 
 def background_files(entries: list[str], dataset: Path, split: str) -> tuple[bool, list[Path]]:
-    """(use procedural textures, image files) of ``data.online.backgrounds``: ``textures``,
-    ``dataset`` (the RGB images of ``dataset``/``split``) or a folder of images.
-    OnlineConfigError for an unknown entry or a source without any image."""
+    """The background sources of ``data.online.backgrounds``.
+
+    Args:
+        entries: each ``textures``, ``dataset`` (the RGB images of ``dataset``/``split``)
+            or a folder of images.
+        dataset: dataset folder.
+        split: the split.
+
+    Returns:
+        (use procedural textures, image files).
+
+    Raises:
+        OnlineConfigError: an unknown entry or a source without any image.
+    """
     use_textures, files = False, []
     for e in entries:
         if e == "textures":
@@ -260,8 +301,12 @@ class SheetRenderer:
         self.scene.ambient_light = np.full(3, rng.uniform(*c.ambient))
 
     def render(self, rng: np.random.Generator) -> Sheet:
-        """A new sheet of random poses (at least one instance). OnlineConfigError when the
-        object never fits the image, or renders nothing, at the configured distances."""
+        """A new sheet of random poses (at least one instance).
+
+        Raises:
+            OnlineConfigError: the object never fits the image, or renders nothing, at
+                the configured distances.
+        """
         for _ in range(20):
             rot = None
             if self.rests is not None:
@@ -281,8 +326,16 @@ class SheetRenderer:
         return sheet
 
     def render_poses(self, rng: np.random.Generator, R: np.ndarray, t: np.ndarray) -> Sheet:
-        """The sheet of poses R (n, 3, 3), t (n, 3) mm, whose footprints must not overlap,
-        under random materials and lights from ``rng``."""
+        """The sheet of given poses, under random materials and lights from ``rng``.
+
+        Args:
+            rng: the random generator.
+            R: (n, 3, 3) model-to-camera rotations.
+            t: (n, 3) model-to-camera translations, mm; the footprints must not overlap.
+
+        Returns:
+            The sheet.
+        """
         n = len(R)
         self._set_scene(rng, R, t)
         rgba, _ = self.renderer.render(self.scene, flags=self._pyrender.RenderFlags.RGBA)
@@ -303,8 +356,18 @@ class SheetRenderer:
         return Sheet(R, t, self.K, np.ascontiguousarray(rgba), labels, boxes)
 
     def primitive_crops(self, sheet: Sheet, k: int, box: np.ndarray, size: int) -> np.ndarray:
-        """(3, size, size, 3) uint8: ``crop_image`` of instance k's three primitive images
-        in ``box``, computed on the image window the box reads only."""
+        """``crop_image`` of instance k's three primitive images, computed on the image
+        window the box reads only.
+
+        Args:
+            sheet: the sheet.
+            k: the instance.
+            box: ``(u0, v0, side)`` px.
+            size: crop side, px.
+
+        Returns:
+            (3, size, size, 3) uint8 crops.
+        """
         H, W = sheet.prim_labels.shape[1:]
         u0, v0, side = (float(x) for x in box)
         x0, y0 = max(0, int(np.floor(u0)) - 2), max(0, int(np.floor(v0)) - 2)

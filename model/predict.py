@@ -58,8 +58,14 @@ from .train import load_checkpoint, object_dir, resolve_device
 
 @dataclass
 class Detection:
-    """An object instance to estimate: obj_id, visible box (x, y, w, h) px, mask (H, W)
-    bool (None when unknown), detection score in [0, 1]."""
+    """An object instance to estimate (a 2D detection).
+
+    Attributes:
+        obj_id: object id.
+        bbox: visible box (x, y, w, h), px.
+        mask: (H, W) bool visible mask, None when unknown.
+        score: detection score in [0, 1].
+    """
 
     obj_id: int
     bbox: tuple[float, float, float, float]
@@ -82,7 +88,13 @@ class PoseNet:
 
 @dataclass
 class Prediction:
-    """Raw network output for one detection: keypoints (3, 14, 2) image px, sigma (3,)."""
+    """Raw network output for one detection.
+
+    Attributes:
+        det: the detection.
+        keypoints: (3, 14, 2) keypoints, image px.
+        sigma: (3,) per-axis sigma.
+    """
 
     det: Detection
     keypoints: np.ndarray
@@ -91,7 +103,16 @@ class Prediction:
 
 def load_pose_nets(run: str | Path, obj_ids: list[int] | None = None, device: torch.device | str = "cpu"
                    ) -> dict[int, PoseNet]:
-    """The trained pose networks of a run folder (all its objects, or ``obj_ids``)."""
+    """The trained pose networks of a run folder.
+
+    Args:
+        run: the run folder of ``model train``.
+        obj_ids: the objects to load; None for all of the run's.
+        device: torch device.
+
+    Returns:
+        ``{obj_id: PoseNet}``.
+    """
     run = Path(run)
     meta_path = run / "run.json"
     if not meta_path.is_file():
@@ -113,7 +134,15 @@ def load_pose_nets(run: str | Path, obj_ids: list[int] | None = None, device: to
 
 
 def load_segnet(run: str | Path, device: torch.device | str = "cpu") -> tuple[SegNet, dict]:
-    """The run's segmentation network and its settings (obj_ids, width, height, min_area)."""
+    """The run's segmentation network and its settings.
+
+    Args:
+        run: the run folder of ``model train``.
+        device: torch device.
+
+    Returns:
+        The network (eval mode) and its settings (obj_ids, width, height, min_area).
+    """
     ck = load_checkpoint(Path(run) / "segnet" / "model.pt")
     net = SegNet(n_classes=len(ck["obj_ids"]) + 1, width=ck["net_width"])
     net.load_state_dict(ck["model"])
@@ -124,8 +153,19 @@ def load_segnet(run: str | Path, device: torch.device | str = "cpu") -> tuple[Se
 def segment(net: SegNet, settings: dict, rgb: np.ndarray, device: torch.device | str = "cpu",
             max_per_object: dict[int, int] | None = None) -> list[Detection]:
     """Detections from the segmentation network: every connected component of a class with at
-    least ``min_area`` px, scored by its mean class probability; at most ``max_per_object[o]``
-    (highest scores) of object o when given."""
+    least ``min_area`` px, scored by its mean class probability.
+
+    Args:
+        net: the segmentation network.
+        settings: its settings (:func:`load_segnet`).
+        rgb: (H, W, 3) uint8 image.
+        device: torch device.
+        max_per_object: at most ``max_per_object[o]`` detections (highest scores) of
+            object o; None for no limit.
+
+    Returns:
+        The detections (box, mask and score).
+    """
     H, W = rgb.shape[:2]
     x = cv2.resize(rgb, (settings["width"], settings["height"]), interpolation=cv2.INTER_AREA)
     t = normalize(torch.from_numpy(x).permute(2, 0, 1)[None].float().div(255).to(device))
@@ -151,8 +191,20 @@ def segment(net: SegNet, settings: dict, rgb: np.ndarray, device: torch.device |
 
 def gt_detections(scene: Path, im_id: int, gts: list, infos: list, obj_ids: set[int],
                   max_per_object: dict[int, int] | None = None, masks: bool = True) -> list[Detection]:
-    """Detections from the ground truth: each visible instance's box and (``masks``) its
-    visible mask."""
+    """Detections from the ground truth: each visible instance's box and its visible mask.
+
+    Args:
+        scene: the scene folder.
+        im_id: image id.
+        gts: the image's GT poses (scene_gt order).
+        infos: their scene_gt_info records.
+        obj_ids: the objects to keep.
+        max_per_object: at most ``max_per_object[o]`` instances of object o; None for all.
+        masks: read the visible masks (else ``mask`` is None).
+
+    Returns:
+        The detections, score 1.
+    """
     out, count = [], {}
     for gt_id, (gt, inf) in enumerate(zip(gts, infos, strict=True)):
         if gt.obj_id not in obj_ids or inf.px_count_visib == 0:
@@ -169,7 +221,18 @@ def gt_detections(scene: Path, im_id: int, gts: list, infos: list, obj_ids: set[
 @torch.no_grad()
 def infer(nets: dict[int, PoseNet], rgb: np.ndarray, dets: list[Detection], device: torch.device | str = "cpu"
           ) -> list[Prediction]:
-    """Run the pose networks on the detections of one image, one batch per object."""
+    """Run the pose networks on the detections of one image, one batch per object.
+
+    Args:
+        nets: pose networks by object id.
+        rgb: (H, W, 3) uint8 image.
+        dets: the image's detections (each object must have a network).
+        device: torch device.
+
+    Returns:
+        One prediction per detection, grouped by object: keypoints (3, 14, 2) image px
+        and sigma (3,).
+    """
     preds: list[Prediction] = []
     by_obj: dict[int, list[Detection]] = {}
     for d in dets:
@@ -189,10 +252,24 @@ def infer(nets: dict[int, PoseNet], rgb: np.ndarray, dets: list[Detection], devi
 
 def estimate(pred: Prediction, pn: PoseNet, K: np.ndarray, sigma_o: float, depth: np.ndarray | None = None,
              sigma_icp: float | None = None) -> tuple[np.ndarray, np.ndarray, float, bool] | None:
-    """Algorithm 1, PnP and (when ``sigma_icp`` is set, depth (H, W) mm and a mask exist and
-    ||sigma_valid|| < sigma_icp) ICP, from the PnP pose, else (no match within its gate of a
+    """Algorithm 1, PnP and, optionally, ICP on depth.
+
+    ICP runs when ``sigma_icp`` is set, ``depth`` and the detection's mask exist and
+    ||sigma_valid|| < sigma_icp: from the PnP pose, else (no match within its gate of a
     quarter diameter) from the PnP rotation with the depth centroid's translation.
-    Returns (R, t mm, ||sigma_valid||, refined) or None."""
+
+    Args:
+        pred: the network output for one detection.
+        pn: the object's network and model data.
+        K: (3, 3) intrinsic matrix, px.
+        sigma_o: validity threshold of an axis.
+        depth: (H, W) depth image, mm, or None.
+        sigma_icp: ICP threshold on ||sigma_valid||; None for no ICP.
+
+    Returns:
+        (R (3, 3), t (3,) mm, ||sigma_valid||, refined), or None when no axis is valid or
+        PnP fails.
+    """
     sel = select_keypoints(pred.keypoints, pred.sigma, sigma_o, pn.diameter)
     if sel is None:
         return None
@@ -236,10 +313,27 @@ def predict(dataset: str | Path, split: str, run: str | Path, out: str | Path, d
     """Estimate the poses in a split and write ``out`` (BOP CSV) and its uncertainty sidecar.
 
     Images: those of ``{split}_targets_bop19.json`` when the dataset has it (objects and
-    instance counts from the targets), else every image of the split. ``sigma_o`` None:
-    each object's calibrated threshold (stored with its weights), else SIGMA_O (0.4).
-    Returns a summary (images, detections, estimates, refined, crops per second of the
-    networks, the sigma_o used per object).
+    instance counts from the targets), else every image of the split.
+
+    Args:
+        dataset: dataset folder.
+        split: the split.
+        run: the run folder of ``model train``.
+        out: the results file to write.
+        detections: ``gt`` (boxes and masks from the ground truth) or ``segnet`` (the
+            run's segmentation network).
+        sigma_o: validity threshold of an axis; None for each object's calibrated
+            threshold (stored with its weights), else SIGMA_O (0.4).
+        use_icp: refine with ICP on the depth images.
+        sigma_icp: ICP only below this ||sigma_valid||.
+        device: torch device, or ``auto``.
+        obj_ids: the objects to estimate; None for all of the run's.
+        scene_ids: the scenes; None for all.
+        progress: progress(done, total), called per image.
+
+    Returns:
+        A summary: images, detections, estimates, refined, crops per second of the
+        networks, the sigma_o used per object.
     """
     dataset, out = Path(dataset), Path(out)
     clean_stale(out.parent)  # temporaries of a killed earlier run

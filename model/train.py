@@ -248,7 +248,20 @@ class CropSource:
 
 def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: Path, device: torch.device,
                  progress: Progress | None = None) -> Path:
-    """Train (or resume) the pose network of one object; returns its ``model.pt``."""
+    """Train (or resume) the pose network of one object.
+
+    Args:
+        dataset: dataset folder.
+        split: the training split.
+        obj_id: the object.
+        cfg: the model configuration.
+        run: the run folder.
+        device: torch device.
+        progress: progress reporter, or None.
+
+    Returns:
+        The path of its ``model.pt``.
+    """
     rank, world, _ = _dist()
     odir = object_dir(run, obj_id)
     final = odir / "model.pt"
@@ -348,7 +361,20 @@ def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: 
 
 def train_segnet(dataset: Path, split: str, obj_ids: list[int], cfg: ModelConfig, run: Path, device: torch.device,
                  progress: Progress | None = None) -> Path:
-    """Train (or resume) the segmentation network over ``obj_ids``; returns its ``model.pt``."""
+    """Train (or resume) the segmentation network over ``obj_ids``.
+
+    Args:
+        dataset: dataset folder.
+        split: the training split.
+        obj_ids: its classes' objects.
+        cfg: the model configuration.
+        run: the run folder.
+        device: torch device.
+        progress: progress reporter, or None.
+
+    Returns:
+        The path of its ``model.pt``.
+    """
     rank, world, _ = _dist()
     sdir = Path(run) / "segnet"
     final = sdir / "model.pt"
@@ -400,8 +426,25 @@ def train_segnet(dataset: Path, split: str, obj_ids: list[int], cfg: ModelConfig
 def train(dataset: str | Path, split: str, obj_ids: list[int], cfg: ModelConfig, run: str | Path,
           resume: bool = False, device: str = "auto", segnet: bool | None = None,
           progress: Progress | None = None) -> dict:
-    """Train every object's pose network, then (``cfg.seg.enabled`` or ``segnet``) the
-    segmentation network. Returns the run's metadata (``run.json``)."""
+    """Train every object's pose network, then the segmentation network.
+
+    Args:
+        dataset: dataset folder.
+        split: the training split.
+        obj_ids: the objects.
+        cfg: the model configuration.
+        run: the run folder.
+        resume: continue the run in ``run`` (it must describe the same training).
+        device: torch device, or ``auto``.
+        segnet: train the segmentation network; None for ``cfg.seg.enabled``.
+        progress: progress reporter, or None.
+
+    Returns:
+        The run's metadata (``run.json``).
+
+    Raises:
+        RunMismatchError: ``resume`` on a run made for another dataset or object set.
+    """
     dataset, run = Path(dataset), Path(run)
     rank, _, local = _dist()
     if rank == 0:

@@ -30,8 +30,15 @@ _BIG = 1e18
 class Landmark:
     """A landmark (one object instance) as the front end sees it: world frame, mm.
 
-    centre_sum / axis_sum: sums of the world centres / (sign-corrected) world axes of
-    its detections; R_ref, t_ref: world pose (model to world) of its first detection.
+    Attributes:
+        index: landmark index in the sequence.
+        obj_id: object id.
+        form: the object's factor form.
+        centre_sum: (3,) sum of the world centres of its detections, mm.
+        axis_sum: (3,) sum of the (sign-corrected) world axes of its detections.
+        R_ref: (3, 3) world rotation (model to world) of its first detection.
+        t_ref: (3,) world translation of its first detection, mm.
+        frames: frame indices of its observations.
     """
 
     index: int
@@ -64,9 +71,16 @@ class Landmark:
 class Observation:
     """A detection assigned to a landmark.
 
-    frame: index of the frame in the sequence. R, t: the (canonicalized) model-to-camera
-    pose, mm. sign: +1 or -1, the side of the axis point (axis form). new: this
-    observation created the landmark.
+    Attributes:
+        frame: index of the frame in the sequence.
+        landmark: the landmark's index.
+        R: (3, 3) the (canonicalized) model-to-camera rotation.
+        t: (3,) model-to-camera translation, mm.
+        sign: +1 or -1, the side of the axis point (axis form).
+        sigma_norm: ||sigma_valid|| of the detection (the factor covariance scale).
+        score: detection score.
+        row: index in the results file (-1 if none).
+        new: this observation created the landmark.
     """
 
     frame: int
@@ -81,7 +95,16 @@ class Observation:
 
 
 def world_pose(T_wc: np.ndarray, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Model-to-world pose of a model-to-camera pose seen from camera ``T_wc`` (4, 4)."""
+    """Model-to-world pose of a model-to-camera pose.
+
+    Args:
+        T_wc: (4, 4) camera-to-world pose, mm.
+        R: (3, 3) model-to-camera rotation.
+        t: (3,) model-to-camera translation, mm.
+
+    Returns:
+        R (3, 3) and t (3,) mm, model to world.
+    """
     return T_wc[:3, :3] @ R, T_wc[:3, :3] @ t + T_wc[:3, 3]
 
 

@@ -119,9 +119,17 @@ class SlamConfig(StrictConfig):
 
 
 def load_config(path: str | Path | None, **overrides: object) -> SlamConfig:
-    """Read and validate a YAML config (None = defaults), then apply dotted overrides
-    such as ``{"solver.mode": "batch"}`` (None values are skipped).
+    """Read and validate a YAML config, then apply dotted overrides.
 
-    Raises ConfigError naming the file and the field.
+    Args:
+        path: the YAML file; None for the defaults.
+        **overrides: dotted keys such as ``{"solver.mode": "batch"}`` (None values are
+            skipped).
+
+    Returns:
+        The validated configuration.
+
+    Raises:
+        ConfigError: naming the file and the field.
     """
     return load_yaml(SlamConfig, path, **overrides)

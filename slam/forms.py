@@ -150,8 +150,15 @@ def snap_rotation(form: ObjectForm, R: np.ndarray, t: np.ndarray, R_ref: np.ndar
                   ) -> tuple[np.ndarray, np.ndarray]:
     """The symmetric equivalent (R S_R, R S_t + t) of a pose closest to a reference.
 
-    Distance: rotation angle (rad) + centre distance / (diameter / 2). Poses map model
-    to any common frame; R (3, 3), t (3,) mm. Returns the snapped (R, t).
+    Distance: rotation angle (rad) + centre distance / (diameter / 2).
+
+    Args:
+        form: a ``snap`` form (its symmetries S_R, S_t, centre and diameter).
+        R, t: the pose, (3, 3) and (3,) mm, model to any common frame.
+        R_ref, t_ref: the reference pose in the same frame.
+
+    Returns:
+        The snapped (R (3, 3), t (3,) mm).
     """
     Rs = R @ form.sym_R  # (n, 3, 3)
     ts = form.sym_t @ R.T + t  # (n, 3)

@@ -40,7 +40,7 @@ import gtsam
 import numpy as np
 
 from evaluation.geometry.transforms import make_T
-from slam import kinematics as kin
+from robot import kinematics as kin
 
 from .association import Landmark, Observation, world_pose
 from .config import SlamConfig
@@ -81,10 +81,19 @@ def matrix(P: gtsam.Pose3) -> np.ndarray:
 # --------------------------------------------------------------------------- noise models
 def camera_covariance(cfg: SlamConfig, joints: np.ndarray | None = None,
                       T_flange_cam: np.ndarray | None = None, mode: str | None = None) -> np.ndarray:
-    """(6, 6) covariance of a camera pose factor, camera body frame, [rot rad; trans mm].
+    """Covariance of a camera pose factor.
 
-    ``fk`` (with joints (7,) rad and the (4, 4) hand-eye transform): the joint noise
-    propagated through the FK Jacobian plus the floor; otherwise the fixed sigmas.
+    Args:
+        cfg: the configuration (``camera``: noise mode, joint sigma, floor and fixed
+            sigmas).
+        joints: (7,) joint angles, rad (needed by ``fk``).
+        T_flange_cam: (4, 4) hand-eye transform, mm (needed by ``fk``).
+        mode: ``fk`` (the joint noise propagated through the FK Jacobian plus the floor)
+            or anything else for the fixed sigmas; default ``cfg.camera.noise``.
+
+    Returns:
+        (6, 6) covariance in the camera body frame, [rot rad; trans mm]; the fixed sigmas
+        also when ``fk`` lacks joints or the hand-eye transform.
     """
     c = cfg.camera
     mode = mode or c.noise
@@ -109,8 +118,16 @@ def _robust(model: gtsam.noiseModel.Base, cfg: SlamConfig) -> gtsam.noiseModel.B
 
 
 def object_sigmas(cfg: SlamConfig, sigma_norm: float) -> tuple[float, float]:
-    """(rotation sigma rad, translation sigma mm) of an object factor for ||sigma_valid||
-    (floored at 1e-6 so that no factor becomes a hard constraint)."""
+    """Sigmas of an object factor.
+
+    Args:
+        cfg: the configuration (``objects``: weight and base sigmas).
+        sigma_norm: ||sigma_valid|| of the detection (floored at 1e-6 so that no factor
+            becomes a hard constraint).
+
+    Returns:
+        (rotation sigma rad, translation sigma mm).
+    """
     o = cfg.objects
     f = math.sqrt(o.weight * max(float(sigma_norm), 1e-6))
     return f * np.deg2rad(o.rot_sigma_deg), f * o.trans_sigma_mm
@@ -170,10 +187,16 @@ def frame_graph(frame: int, T_wc: np.ndarray, cov: np.ndarray, observations: lis
     and the object factors.
 
     Args:
-        frame: frame index. T_wc: (4, 4) measured camera pose. cov: (6, 6) its covariance.
+        frame: frame index.
+        T_wc: (4, 4) measured camera-to-world pose, mm.
+        cov: (6, 6) its covariance, [rot rad; trans mm].
         observations: the frame's observations (from association.associate).
         landmarks: all landmarks, indexed by Observation.landmark.
-        T_prev: (4, 4) measured pose of the previous frame's camera (frame - 1).
+        cfg: the configuration.
+        T_prev: (4, 4) measured pose of the previous frame's camera (frame - 1), mm.
+
+    Returns:
+        The frame's factor graph and the initial values of its new variables.
     """
     g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
     ck = camera_key(frame)
@@ -231,13 +254,21 @@ class Isam2:
         self.final_scale = c.final_scale
 
     def update(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> float:
-        """Add a frame's factors and variables; returns the update's wall time in s."""
+        """Add a frame's factors and variables.
+
+        Returns:
+            The update's wall time, s.
+        """
         t0 = time.perf_counter()
         self.isam.update(graph, values)
         return time.perf_counter() - t0
 
     def finish(self) -> float:
-        """Converge after the last frame (see the class docstring); returns the wall time in s."""
+        """Converge after the last frame (see the class docstring).
+
+        Returns:
+            The wall time, s.
+        """
         t0 = time.perf_counter()
         if self.final_updates > 0:
             graph, est = self.isam.getFactorsUnsafe(), self.isam.calculateEstimate()

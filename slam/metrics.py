@@ -28,8 +28,16 @@ def _axis_angle(a: np.ndarray, b: np.ndarray, flip: bool) -> np.ndarray:
 
 def pose_errors(form: ObjectForm, R_e: np.ndarray, t_e: np.ndarray, R_g: np.ndarray, t_g: np.ndarray
                 ) -> tuple[float, float | None]:
-    """(centre translation error mm, rotation error deg or None for ``point``) of an
-    estimate (R_e, t_e) against ground truth (R_g, t_g), both model to any common frame."""
+    """Errors of an estimate against ground truth under an object's factor form.
+
+    Args:
+        form: the object's factor form (which rotation axes are constrained).
+        R_e, t_e: estimated pose, (3, 3) and (3,) mm, model to any common frame.
+        R_g, t_g: GT pose, (3, 3) and (3,) mm, model to the same frame.
+
+    Returns:
+        (centre translation error mm, rotation error deg, or None for ``point``).
+    """
     te = float(np.linalg.norm((R_e @ form.centre + t_e) - (R_g @ form.centre + t_g)))
     if form.kind == "point":
         return te, None
@@ -41,9 +49,17 @@ def pose_errors(form: ObjectForm, R_e: np.ndarray, t_e: np.ndarray, R_g: np.ndar
 
 
 def spread(form: ObjectForm, R: np.ndarray, t: np.ndarray) -> tuple[float, float | None]:
-    """Jitter of n world poses of one object: RMS distance of the centres from their mean
-    (mm) and RMS rotation angle from the mean rotation over the constrained axes (deg;
-    None for ``point``). R (n, 3, 3), t (n, 3)."""
+    """Jitter of n world poses of one object.
+
+    Args:
+        form: the object's factor form.
+        R: (n, 3, 3) world rotations.
+        t: (n, 3) world translations, mm.
+
+    Returns:
+        (RMS distance of the centres from their mean mm, RMS rotation angle from the mean
+        rotation over the constrained axes deg, or None for ``point``).
+    """
     R = np.asarray(R, float).reshape(-1, 3, 3)
     c = np.einsum("nij,j->ni", R, form.centre) + np.asarray(t, float).reshape(-1, 3)
     dt = float(np.sqrt(np.mean(np.sum((c - c.mean(axis=0)) ** 2, axis=1))))

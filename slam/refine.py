@@ -32,7 +32,7 @@ import numpy as np
 from evaluation import bop
 from evaluation.geometry.transforms import inv_T, make_T
 from prima6d_common.tmpfiles import clean_stale
-from slam import kinematics as kin
+from robot import kinematics as kin
 
 from .association import world_pose
 from .config import SlamConfig
@@ -73,8 +73,16 @@ def _row_field(path: Path, i: int, name: str) -> str:
 
 
 def scene_cameras(sdir: Path, cfg: SlamConfig) -> tuple[dict[int, tuple[np.ndarray, np.ndarray]], str]:
-    """Measured camera poses of a scene: {im_id: (T_wc (4, 4) mm, covariance (6, 6))}
-    and their source (``fk``, ``flange`` or ``scene_camera``)."""
+    """Measured camera poses of a scene.
+
+    Args:
+        sdir: the scene folder (scene_robot.json or scene_camera.json).
+        cfg: the configuration (camera noise).
+
+    Returns:
+        ``{im_id: (T_wc (4, 4) mm, covariance (6, 6) [rot rad; trans mm])}`` and their
+        source (``fk``, ``flange`` or ``scene_camera``).
+    """
     robot_path = sdir / "scene_robot.json"
     cov_fixed = camera_covariance(cfg, mode="fixed")
     if robot_path.is_file():
@@ -103,7 +111,22 @@ def load_frames(data: Path, split: str, results: Path, ests: list[bop.Estimate],
                 uncs: list[bop.Uncertainty] | None, cfg: SlamConfig
                 ) -> tuple[dict[int, list[Frame]], dict[int, str]]:
     """Frames per scene (every image with a camera pose, in id order) carrying the
-    estimates of ``results``. Raises FormatError for rows without a scene or camera."""
+    estimates of ``results``.
+
+    Args:
+        data: dataset folder.
+        split: the split.
+        results: the results file (named in errors).
+        ests: its estimates.
+        uncs: their uncertainty sidecar records, or None.
+        cfg: the configuration.
+
+    Returns:
+        ``{scene_id: [Frame]}`` and the camera source per scene.
+
+    Raises:
+        FormatError: rows without a scene or camera.
+    """
     by_scene: dict[int, list[Frame]] = {}
     sources: dict[int, str] = {}
     rows: dict[int, dict[int, list[int]]] = {}  # scene -> image -> rows, in file order

@@ -26,7 +26,8 @@ from scipy.spatial.transform import Rotation
 from evaluation import bop
 from evaluation.geometry.primitive import SIGMA_O, keypoints_3d
 from evaluation.geometry.transforms import axis_angle_to_matrix, inv_T, make_T
-from slam import kinematics as kin
+from robot import kinematics as kin
+from robot.scan import hand_eye, plan_scan
 
 from .config import SlamConfig
 from .graph import camera_covariance
@@ -55,11 +56,19 @@ class SimConfig:
 class SimScene:
     """A simulated sequence.
 
-    joints_true / joints_meas: (F, 7) rad; T_wc_true: (F, 4, 4); T_flange_cam: (4, 4);
-    obj_ids: (n,) one per instance; T_wm: (n, 4, 4) true model-to-world poses; frames:
-    the measured input (FK of the noisy joints, detections numbered by ``row`` 0, 1, ...
-    over the sequence); truth[f][j]: index of the instance that detection j of frame f
-    observes; outlier[f][j]: whether it is an outlier.
+    Attributes:
+        joints_true: (F, 7) true joint angles, rad (None without a robot).
+        joints_meas: (F, 7) measured (noisy) joint angles, rad (None without a robot).
+        T_wc_true: (F, 4, 4) true camera-to-world poses, mm.
+        T_flange_cam: (4, 4) hand-eye transform, mm (None without a robot).
+        obj_ids: (n,) object id of each instance.
+        T_wm: (n, 4, 4) true model-to-world poses, mm.
+        frames: the measured input (FK of the noisy joints, detections numbered by
+            ``row`` 0, 1, ... over the sequence).
+        truth: truth[f][j], the index of the instance that detection j of frame f
+            observes.
+        outlier: outlier[f][j], whether that detection is an outlier.
+        K: (3, 3) intrinsic matrix, px.
     """
 
     joints_true: np.ndarray | None
@@ -103,8 +112,16 @@ def synthetic_infos() -> dict[int, bop.ModelInfo]:
 
 
 def model_points(info: bop.ModelInfo, n: int = 500) -> np.ndarray:
-    """(m, 3) mm surface points of a synthetic object (a cylinder for a continuous
-    symmetry about z, else the box), for ADD(-S)."""
+    """Surface points of a synthetic object, for ADD(-S).
+
+    Args:
+        info: the object's info (a cylinder for a continuous symmetry about z, else the
+            box).
+        n: the number of points asked for (about).
+
+    Returns:
+        (m, 3) points, mm.
+    """
     rng = np.random.default_rng(0)
     h = info.size / 2
     if info.symmetries_continuous:
@@ -118,54 +135,21 @@ def model_points(info: bop.ModelInfo, n: int = 500) -> np.ndarray:
     return p * h
 
 
-# --------------------------------------------------------------------------- trajectory
-def look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """(4, 4) camera-to-world pose of an OpenCV camera at ``eye`` looking at ``target``
-    (world z up; image y points down)."""
-    z = target - eye
-    z = z / np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x = x / np.linalg.norm(x)
-    return make_T(np.stack([x, np.cross(z, x), z], axis=1), eye)
-
-
-def hand_eye(t: tuple[float, float, float] = (0.0, 60.0, 50.0)) -> np.ndarray:
-    """T_flange_cam (4, 4): camera axes along the flange axes, offset ``t`` mm."""
-    return make_T(np.eye(3), np.array(t, float))
-
-
-def panda_trajectory(rng: np.random.Generator, n_frames: int, target: np.ndarray, T_flange_cam: np.ndarray,
-                     n_waypoints: int = 4, distance: tuple[float, float] = (350.0, 550.0),
-                     elevation: tuple[float, float] = (40.0, 75.0), azimuth_span: float = 100.0,
-                     tries: int = 30) -> np.ndarray:
-    """(F, 7) joint angles (rad) of a Panda scan whose camera sweeps around ``target``
-    (mm, base frame): look-at viewpoints, IK seeded from the previous one, minimum-jerk
-    interpolation."""
-    T_cf = inv_T(T_flange_cam)
-    base_dir = math.atan2(-target[1], -target[0])
-    sweep = np.linspace(-0.5, 0.5, max(2, min(n_waypoints, n_frames))) * np.deg2rad(azimuth_span)
-    q_prev, qs = kin.Q_READY.copy(), []
-    for az0 in sweep:
-        for _ in range(tries):
-            d = rng.uniform(*distance)
-            el = np.deg2rad(rng.uniform(*elevation))
-            az = base_dir + az0 + rng.normal(0, 0.05)
-            eye = target + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-            q, ok, _, _ = kin.ik(look_at(eye, target) @ T_cf, q_prev, n_restarts=4 if not qs else 0,
-                                 restart_seed=int(rng.integers(1 << 30)))
-            if ok and (not qs or np.abs(q - q_prev).max() <= 1.2):
-                qs.append(q)
-                q_prev = q
-                break
-        else:
-            raise RuntimeError(f"no reachable viewpoint around {np.round(target)} mm in {tries} tries")
-    return kin.smooth_trajectory(np.array(qs), n_frames)
-
-
 def place_objects(rng: np.random.Generator, obj_ids: list[int], infos: dict[int, bop.ModelInfo],
                   centre: np.ndarray, tilt_deg: float = 30.0) -> np.ndarray:
-    """(n, 4, 4) model-to-world poses on a table disc around ``centre`` (mm): centres at
-    least one diameter apart, random yaw and tilt up to ``tilt_deg``."""
+    """Poses of objects on a table disc: centres at least one diameter apart, random yaw
+    and tilt.
+
+    Args:
+        rng: the random generator.
+        obj_ids: object id of each instance.
+        infos: model infos by object id.
+        centre: (3,) centre of the disc, mm.
+        tilt_deg: the largest tilt, deg.
+
+    Returns:
+        (n, 4, 4) model-to-world poses, mm.
+    """
     dmax = max(infos[i].diameter for i in obj_ids)
     radius = max(150.0, 0.8 * dmax * math.sqrt(len(obj_ids)))
     out, pos = [], []
@@ -184,7 +168,11 @@ def place_objects(rng: np.random.Generator, obj_ids: list[int], infos: dict[int,
 
 # --------------------------------------------------------------------------- detections
 def random_symmetry(rng: np.random.Generator, info: bop.ModelInfo) -> np.ndarray:
-    """(4, 4) a random symmetry transform of a model (identity when it has none)."""
+    """A random symmetry transform of a model.
+
+    Returns:
+        (4, 4) transform, mm (the identity when the model has no symmetry).
+    """
     T = np.eye(4)
     if len(info.symmetries_discrete):
         k = int(rng.integers(0, len(info.symmetries_discrete) + 1))
@@ -258,7 +246,7 @@ def synthetic_scene(rng: np.random.Generator, n_objects: int, n_frames: int, sim
     ids = obj_ids or [sorted(infos)[k % len(infos)] for k in range(n_objects)]
     centre = np.array([*table_centre, 0.0])
     T_fc = hand_eye()
-    q = panda_trajectory(rng, n_frames, centre + np.array([0.0, 0.0, 30.0]), T_fc)
+    q = plan_scan(rng, centre + np.array([0.0, 0.0, 30.0]), n_frames, T_fc)
     q_meas = q + rng.normal(size=q.shape) * np.deg2rad(sim.joint_sigma_deg)
     T_true = kin.camera_pose(q, T_fc)
     T_meas = kin.camera_pose(q_meas, T_fc)

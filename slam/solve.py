@@ -39,9 +39,16 @@ from .types import Frame, PoseMeasurement
 class LandmarkResult:
     """A refined object instance.
 
-    R (3, 3), t (3,) mm: model to world. axis: (3,) world axis (R @ form.axis).
-    frames: frame indices where it was observed. score: sum of its detections' scores
-    divided by the number of frames of the sequence.
+    Attributes:
+        index: landmark index.
+        obj_id: object id.
+        form: the object's factor form.
+        R: (3, 3) model-to-world rotation.
+        t: (3,) model-to-world translation, mm.
+        axis: (3,) world axis (R @ form.axis).
+        frames: frame indices where it was observed.
+        score: sum of its detections' scores divided by the number of frames of the
+            sequence.
     """
 
     index: int
@@ -63,13 +70,20 @@ class LandmarkResult:
 class SequenceResult:
     """Refinement of one sequence.
 
-    cameras: (F, 4, 4) refined camera-to-world poses. observations: per frame, the
-    associated detections. frame_times: (F,) refinement seconds per frame (iSAM2:
-    association, factors and its update, the last frame also the final updates; batch:
-    the total / F). update_times: iSAM2 only, (F,) seconds of each ``ISAM2.update``
-    (without the final updates); empty for batch. online: iSAM2 only, landmark -> [(frame, R (3, 3),
-    t (3,))], its world pose right after that frame's update. skipped: detections left
-    out (score, no valid axis); dropped: duplicate detections.
+    Attributes:
+        mode: the solver, ``isam2`` or ``batch``.
+        landmarks: the refined object instances.
+        cameras: (F, 4, 4) refined camera-to-world poses, mm.
+        observations: per frame, the associated detections.
+        frame_times: (F,) refinement seconds per frame (iSAM2: association, factors and
+            its update, the last frame also the final updates; batch: the total / F).
+        update_times: iSAM2 only, (F,) seconds of each ``ISAM2.update`` (without the
+            final updates); empty for batch.
+        solve_time: wall seconds of the whole refinement.
+        online: iSAM2 only, landmark -> [(frame, R (3, 3), t (3,) mm)], its world pose
+            right after that frame's update.
+        skipped: detections left out (score, no valid axis).
+        dropped: duplicate detections.
     """
 
     mode: str
@@ -85,8 +99,19 @@ class SequenceResult:
 
 
 def resolve_forms(infos: dict[int, ModelInfo], frames: list[Frame], cfg: SlamConfig) -> dict[int, ObjectForm]:
-    """Factor form per object id of the detections (models_info, optionally the
-    uncertainty pattern). Raises KeyError for an object id without models_info."""
+    """Factor form per object id of the detections.
+
+    Args:
+        infos: models_info per object id.
+        frames: the sequence (its detections' object ids and, optionally, valid axes).
+        cfg: the configuration (``objects``: form choice and the uncertainty pattern).
+
+    Returns:
+        ``{obj_id: ObjectForm}``.
+
+    Raises:
+        KeyError: an object id without models_info.
+    """
     s = cfg.symmetry
     valid_axes: dict[int, list[np.ndarray]] = {}  # obj_id -> valid axes of its detections that have them
     for f in frames:
@@ -140,10 +165,17 @@ def _point(values: gtsam.Values, key: int) -> np.ndarray:
 
 def landmark_pose(values: gtsam.Values, lm: Landmark, obs: list[Observation], T_wc: dict[int, np.ndarray],
                   T_bw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(R (3, 3), t (3,) mm, world axis (3,)) of a landmark from solver values.
+    """A landmark's world pose from solver values.
 
-    obs: its observations; T_wc: refined camera poses by frame index; T_bw: (4, 4)
-    inverse of the refined base pose.
+    Args:
+        values: the solver's values.
+        lm: the landmark.
+        obs: its observations.
+        T_wc: refined (4, 4) camera poses by frame index, mm.
+        T_bw: (4, 4) inverse of the refined base pose, mm.
+
+    Returns:
+        R (3, 3), t (3,) mm and the world axis (3,).
     """
     f = lm.form
     if f.kind in ("pose", "snap"):
@@ -258,6 +290,10 @@ def refine_sequence(frames: list[Frame], forms: dict[int, ObjectForm], cfg: Slam
 
 
 def camera_frame_pose(res: SequenceResult, lm: LandmarkResult, frame: int) -> tuple[np.ndarray, np.ndarray]:
-    """A refined landmark mapped into the refined camera of ``frame``: (R, t) model to camera."""
+    """A refined landmark mapped into the refined camera of ``frame``.
+
+    Returns:
+        R (3, 3) and t (3,) mm, model to camera.
+    """
     T = inv_T(res.cameras[frame]) @ make_T(lm.R, lm.t)
     return T[:3, :3], T[:3, 3]

@@ -17,9 +17,15 @@ import numpy as np
 class PoseMeasurement:
     """One single-view pose estimate.
 
-    obj_id: object id. R: (3, 3), t: (3,) mm, model to camera. score: detection score.
-    sigma_norm: ||sigma_valid|| of PrimA6D++ (the factor covariance scale; inf = no valid
-    axis). valid_axes: (3,) bool or None. row: index in the results file (-1 if none).
+    Attributes:
+        obj_id: object id.
+        R: (3, 3) model-to-camera rotation.
+        t: (3,) model-to-camera translation, mm.
+        score: detection score.
+        sigma_norm: ||sigma_valid|| of PrimA6D++ (the factor covariance scale; inf = no
+            valid axis).
+        valid_axes: (3,) bool, or None.
+        row: index in the results file (-1 if none).
     """
 
     obj_id: int
@@ -35,10 +41,12 @@ class PoseMeasurement:
 class Frame:
     """One image of a sequence.
 
-    im_id: image id. T_wc: (4, 4) measured camera-to-world pose (robot FK or
-    scene_camera.json), mm. cov: (6, 6) covariance of T_wc in the camera frame
-    [rot (rad); trans (mm)]. detections: the image's estimates. time: seconds spent on
-    the single-view estimates of this image (-1 = unknown).
+    Attributes:
+        im_id: image id.
+        T_wc: (4, 4) measured camera-to-world pose (robot FK or scene_camera.json), mm.
+        cov: (6, 6) covariance of T_wc in the camera frame, [rot (rad); trans (mm)].
+        detections: the image's estimates.
+        time: seconds spent on the single-view estimates of this image (-1 = unknown).
     """
 
     im_id: int
@@ -49,6 +57,13 @@ class Frame:
 
 
 def orthonormalize(R: np.ndarray) -> np.ndarray:
-    """The rotation closest to a (3, 3) matrix (SVD projection; BOP files are not exact)."""
+    """The rotation closest to a matrix (SVD projection; BOP files are not exact).
+
+    Args:
+        R: (3, 3) near-rotation matrix.
+
+    Returns:
+        (3, 3) rotation matrix.
+    """
     U, _, Vt = np.linalg.svd(np.asarray(R, float))
     return U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt

@@ -119,7 +119,7 @@ def test_base_install_is_evaluation_alone(tmp_path, lmo_dev):
     s = evaluate("all", "--metric", "mssd,mspd")
     assert s["bop19_average_recall_mssd"] == 1.0 and s["bop19_average_recall_mspd"] == 1.0, s
     # image 3 with its depth: the whole BOP19 score, VSD rasterized without pymeshlab
-    targets = [t for t in bop.read_targets(lmo_dev / "test_targets_bop19.json") if t.im_id == 3]
+    targets = [t for t in bop.read_targets(bop.targets_path(lmo_dev, "test")) if t.im_id == 3]
     assert targets
     bop.write_targets(tmp_path / "targets_im3.json", targets)
     s = evaluate("im3", "--metric", "bop", "--targets", str(tmp_path / "targets_im3.json"))

@@ -68,5 +68,9 @@ def _sort_key(k: Any) -> tuple[int, Any]:
 
 
 def write_json(path: str | Path, content: Any) -> None:
-    """Write ``content`` as BOP-style JSON, atomically. NaN/inf are refused (ValueError)."""
+    """Write ``content`` as BOP-style JSON (:func:`dumps_bop`), atomically.
+
+    Raises:
+        ValueError: NaN or inf in ``content``.
+    """
     write_text(path, dumps_bop(content))

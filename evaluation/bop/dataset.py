@@ -34,9 +34,18 @@ def bop_root(explicit: str | Path | None = None) -> Path | None:
 
 
 def locate_dataset(name: str, root: str | Path | None = None) -> Path:
-    """The folder of BOP dataset ``name`` (e.g. ``lmo``) under the BOP root.
+    """The folder of BOP dataset ``name`` under the BOP root.
 
-    Raises DatasetNotFoundError with a one-line message saying where it looked.
+    Args:
+        name: dataset name, e.g. ``lmo``.
+        root: the BOP root; None for :func:`bop_root`'s default.
+
+    Returns:
+        ``ROOT/name``.
+
+    Raises:
+        DatasetNotFoundError: no root, or no such folder (a one-line message saying where
+            it looked).
     """
     base = bop_root(root)
     if base is None:
@@ -52,10 +61,20 @@ def locate_dataset(name: str, root: str | Path | None = None) -> Path:
 
 
 def models_dir(dataset_dir: str | Path, eval_models: bool = False, name: str | None = None) -> Path:
-    """The models folder of a dataset: ``models_eval`` when ``eval_models`` (falling back
-    to the plain models), else ``models`` (``models_cad`` for T-LESS).
+    """The models folder of a dataset.
 
-    ``dataset_dir`` may also be a models folder itself (it holds models_info.json).
+    Args:
+        dataset_dir: dataset folder, or a models folder itself (it holds
+            models_info.json).
+        eval_models: prefer ``models_eval`` (falling back to the plain models).
+        name: dataset name for the plain folder's name (``models``, ``models_cad`` for
+            T-LESS); default the folder's name.
+
+    Returns:
+        The first of the candidate folders that holds models_info.json.
+
+    Raises:
+        DatasetNotFoundError: none does.
     """
     d = Path(dataset_dir)
     if (d / "models_info.json").is_file() and not (d / "models").is_dir():
@@ -85,7 +104,11 @@ def list_splits(dataset_dir: str | Path) -> list[str]:
 
 
 def split_dir(dataset_dir: str | Path, split: str) -> Path:
-    """``DATASET/SPLIT``; raises DatasetNotFoundError naming the splits that exist."""
+    """``DATASET/SPLIT``.
+
+    Raises:
+        DatasetNotFoundError: no such folder (the message names the splits that exist).
+    """
     p = Path(dataset_dir) / split
     if not p.is_dir():
         raise DatasetNotFoundError(
@@ -104,7 +127,11 @@ def scene_dir(dataset_dir: str | Path, split: str, scene_id: int) -> Path:
 
 
 def list_images(scene: str | Path) -> list[int]:
-    """Sorted image ids of a scene: the keys of scene_camera.json, else the rgb files."""
+    """Sorted image ids of a scene: the keys of scene_camera.json, else the rgb files.
+
+    Raises:
+        FormatError: the scene has neither.
+    """
     from .scene import read_scene_camera
 
     scene = Path(scene)
@@ -118,8 +145,15 @@ def list_images(scene: str | Path) -> list[int]:
 
 
 def image_size(dataset_dir: str | Path, split: str, scene_id: int, im_id: int) -> tuple[int, int]:
-    """(width, height) px of an image: from the dataset's camera.json, else from the
-    image itself (rgb, gray or depth). FormatError when neither exists."""
+    """Size of an image: from the dataset's camera.json, else from the image itself
+    (rgb, gray or depth).
+
+    Returns:
+        (width, height), px.
+
+    Raises:
+        FormatError: neither exists.
+    """
     from .images import image_path, read_depth, read_rgb
     from .scene import read_camera_json
 

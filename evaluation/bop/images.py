@@ -26,8 +26,21 @@ def image_path(scene_dir: str | Path, kind: str, im_id: int, gt_id: int | None =
                ext: str | None = None) -> Path:
     """Path of an image of ``kind`` in a scene folder.
 
-    Per-instance kinds (mask, mask_visib, primitive_x|y|z) need ``gt_id``. For rgb
-    without ``ext`` an existing ``.png`` or ``.jpg`` is found (png when neither exists).
+    Args:
+        scene_dir: the scene folder.
+        kind: an IMAGE_KINDS or INSTANCE_KINDS folder name.
+        im_id: image id.
+        gt_id: GT instance index; needed by the per-instance kinds (mask, mask_visib,
+            primitive_x|y|z).
+        ext: file extension without the dot; None: ``exr`` for depth_exr, for rgb / gray
+            an existing ``.png``, ``.jpg``, ``.jpeg`` or ``.tif`` (png when none exists),
+            else ``png``.
+
+    Returns:
+        ``SCENE/KIND/IMID.ext`` or ``SCENE/KIND/IMID_GTID.ext`` (6-digit ids).
+
+    Raises:
+        ValueError: a per-instance kind without ``gt_id``.
     """
     scene_dir = Path(scene_dir)
     if kind in INSTANCE_KINDS:
@@ -81,7 +94,18 @@ def write_rgb(path: str | Path, im: np.ndarray, jpg_quality: int = 95) -> None:
 
 
 def read_depth(path: str | Path, depth_scale: float = 1.0) -> np.ndarray:
-    """(H, W) float32 depth in mm (raw uint16 x depth_scale); 0 = no measurement."""
+    """Read a BOP depth PNG.
+
+    Args:
+        path: the PNG (single channel, 16 or 8 bit).
+        depth_scale: mm per raw unit (the scene camera's ``depth_scale``).
+
+    Returns:
+        (H, W) float32 depth in mm (raw x depth_scale); 0 = no measurement.
+
+    Raises:
+        FormatError: missing, unreadable or not single-channel.
+    """
     path = Path(path)
     raw = _read(path, cv2.IMREAD_UNCHANGED)
     if raw.ndim != 2 or raw.dtype not in (np.uint16, np.uint8):
@@ -90,9 +114,15 @@ def read_depth(path: str | Path, depth_scale: float = 1.0) -> np.ndarray:
 
 
 def write_depth(path: str | Path, depth_mm: np.ndarray, depth_scale: float = 1.0) -> None:
-    """Write (H, W) depth in mm as uint16 PNG of round(depth / depth_scale), atomically.
+    """Write depth as a uint16 PNG of round(depth / depth_scale), atomically.
 
-    Raises ValueError for negative or non-finite depth or values beyond uint16.
+    Args:
+        path: the PNG.
+        depth_mm: (H, W) depth, mm.
+        depth_scale: mm per raw unit.
+
+    Raises:
+        ValueError: depth not (H, W), negative, non-finite or beyond uint16.
     """
     d = np.asarray(depth_mm, dtype=np.float64)
     if d.ndim != 2:

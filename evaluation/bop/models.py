@@ -135,10 +135,18 @@ def compute_model_info(
     symmetries_discrete: np.ndarray | None = None,
     symmetries_continuous: tuple[ContinuousSymmetry, ...] = (),
 ) -> ModelInfo:
-    """ModelInfo of a model with (n, 3) ``vertices`` in mm.
+    """ModelInfo (``models_info.json`` entry) of a model.
 
     The diameter is the max. distance between two vertices (as bop_toolkit's
     calc_pts_diameter), computed exactly over the convex-hull vertices.
+
+    Args:
+        vertices: (n, 3) model vertices, mm.
+        symmetries_discrete: (k, 4, 4) discrete symmetry transforms (mm); None for none.
+        symmetries_continuous: the continuous symmetries.
+
+    Returns:
+        Diameter, bounding box (min, size) in mm and the symmetries as given.
     """
     pts = np.asarray(vertices, dtype=np.float64)
     vmin, vmax = pts.min(axis=0), pts.max(axis=0)
@@ -158,7 +166,14 @@ def compute_model_info(
 def load_model(path: str | Path) -> trimesh.Trimesh:
     """Load a PLY model (mm) as a Trimesh, vertices kept as stored (no merging).
 
-    Raises FormatError for a missing, unreadable, empty or non-finite mesh.
+    Args:
+        path: the model file (PLY, or another format trimesh reads by suffix).
+
+    Returns:
+        The mesh, vertices in mm.
+
+    Raises:
+        FormatError: a missing, unreadable, empty or non-finite mesh.
     """
     path = Path(path)
     if not path.is_file():
@@ -251,9 +266,16 @@ def save_model(
 ) -> None:
     """Write a binary little-endian PLY that bop_toolkit's ``load_ply`` reads.
 
-    vertices: (n, 3) mm; faces: (m, 3) vertex indices; normals: (n, 3) unit;
-    colors: (n, 3) uint8. Types are restricted to those bop_toolkit parses
-    (``float``, ``uchar``, ``int``). Same input, same bytes.
+    Types are restricted to those bop_toolkit parses (``float``, ``uchar``, ``int``).
+    Same input, same bytes.
+
+    Args:
+        path: the PLY file (written atomically).
+        vertices: (n, 3) vertex positions, mm.
+        faces: (m, 3) vertex indices.
+        normals: (n, 3) unit vertex normals, or None.
+        colors: (n, 3) uint8 vertex colours, or None.
+        comments: header comment lines.
     """
     v = np.asarray(vertices, dtype="<f4")
     fc = np.asarray(faces, dtype="<i4")

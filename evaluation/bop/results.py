@@ -72,7 +72,14 @@ class Uncertainty:
 
 
 def parse_results_name(path: str | Path) -> tuple[str, str, str]:
-    """(method, dataset, split) from ``METHOD_DATASET-SPLIT[-TYPE].csv|json``."""
+    """Parse a results file name ``METHOD_DATASET-SPLIT[-TYPE].csv|json``.
+
+    Returns:
+        (method, dataset, split).
+
+    Raises:
+        FormatError: the name does not match.
+    """
     stem = Path(path).name
     for suffix in (".csv", ".json"):
         if stem.endswith(suffix):
@@ -84,7 +91,11 @@ def parse_results_name(path: str | Path) -> tuple[str, str, str]:
 
 
 def results_name(method: str, dataset: str, split: str, ext: str = "csv") -> str:
-    """``METHOD_DATASET-SPLIT.ext``; underscores are not allowed in the method name."""
+    """The results file name ``METHOD_DATASET-SPLIT.ext``.
+
+    Raises:
+        ValueError: ``method`` is empty or contains an underscore.
+    """
     if "_" in method or not method:
         raise ValueError(f"method name {method!r} must be non-empty and contain no underscore")
     return f"{method}_{dataset}-{split}.{ext}"
@@ -96,9 +107,17 @@ def _check_estimate(e: Estimate, path: Path, f: str) -> Estimate:
 
 
 def read_results(path: str | Path) -> list[Estimate]:
-    """Read a BOP19 results file (``.csv``, or ``.json`` list), in file order.
+    """Read a BOP19 results file (``.csv``, or ``.json`` list).
 
-    Also checks the BOP19 rule that all estimates of one image carry the same time.
+    Args:
+        path: the results file.
+
+    Returns:
+        The estimates in file order (R (3, 3), t (3,) mm, time s).
+
+    Raises:
+        FormatError: a malformed file or field, or estimates of one image with
+            different times (the BOP19 rule).
     """
     path = Path(path)
     if path.suffix == ".json":
@@ -201,6 +220,13 @@ def write_results(path: str | Path, estimates: list[Estimate]) -> None:
 
     Numbers are written with full float64 precision (``repr``), so reading back
     gives the same values bit for bit.
+
+    Args:
+        path: the results file (``.json`` for JSON, else CSV).
+        estimates: the estimates.
+
+    Raises:
+        ValueError: a non-finite R, t, score or time.
     """
     path = Path(path)
     for e in estimates:
@@ -230,7 +256,17 @@ def uncertainty_path(results_path: str | Path) -> Path:
 
 
 def write_uncertainty(path: str | Path, results_file: str, records: list[Uncertainty]) -> None:
-    """Write the uncertainty sidecar (atomically); ``records[i]`` belongs to row i."""
+    """Write the uncertainty sidecar, atomically.
+
+    Args:
+        path: the sidecar file.
+        results_file: the results file's name, recorded in the sidecar.
+        records: one per results row, ``records[i]`` belonging to row i; keypoints
+            (3, 14, 2) px (rounded to 1e-4 px on writing).
+
+    Raises:
+        ValueError: keypoints of another shape.
+    """
     est = []
     for i, u in enumerate(records):
         kp = np.asarray(u.keypoints, float)
@@ -247,8 +283,19 @@ def write_uncertainty(path: str | Path, results_file: str, records: list[Uncerta
 
 
 def read_uncertainty(path: str | Path, estimates: list[Estimate] | None = None) -> list[Uncertainty]:
-    """Read the uncertainty sidecar; with ``estimates`` also check that row i has the
-    same scene, image and object ids as estimate i. ``sigma_valid_norm`` null = inf."""
+    """Read the uncertainty sidecar.
+
+    Args:
+        path: the sidecar file.
+        estimates: the results' estimates; when given, row i must have the same scene,
+            image and object ids as estimate i.
+
+    Returns:
+        The records in row order (``sigma_valid_norm`` null read as inf).
+
+    Raises:
+        FormatError: a malformed field or a row that does not match its estimate.
+    """
     path = Path(path)
     d = load_json(path)
     rows = require(d, "estimates", path, "")

@@ -31,7 +31,14 @@ from .validate import (
 
 @dataclass(frozen=True)
 class CameraInfo:
-    """Camera of one image. K: (3, 3) px; R_w2c: (3, 3); t_w2c: (3,) mm."""
+    """Camera of one image.
+
+    Attributes:
+        K: (3, 3) intrinsic matrix, px.
+        depth_scale: mm per depth-image unit, None when not given.
+        R_w2c: (3, 3) world-to-camera rotation, or None.
+        t_w2c: (3,) world-to-camera translation, mm, or None.
+    """
 
     K: np.ndarray
     depth_scale: float | None = None
@@ -41,7 +48,13 @@ class CameraInfo:
 
 @dataclass(frozen=True)
 class GtPose:
-    """One GT instance: R (3, 3) and t (3,) mm map model to camera coordinates."""
+    """One GT instance.
+
+    Attributes:
+        obj_id: object id.
+        R: (3, 3) model-to-camera rotation.
+        t: (3,) model-to-camera translation, mm.
+    """
 
     obj_id: int
     R: np.ndarray
@@ -72,8 +85,13 @@ class DatasetCamera:
 
 @dataclass(frozen=True)
 class RobotFrame:
-    """Robot state at one image: joint angles (rad) and the flange pose in the base
-    frame (R_f2b (3, 3), t_f2b (3,) mm: flange coordinates to base coordinates)."""
+    """Robot state at one image.
+
+    Attributes:
+        joints: (J,) joint angles, rad.
+        R_f2b: (3, 3) flange-to-base rotation.
+        t_f2b: (3,) flange-to-base translation, mm.
+    """
 
     joints: np.ndarray
     R_f2b: np.ndarray
@@ -82,9 +100,14 @@ class RobotFrame:
 
 @dataclass(frozen=True)
 class RobotScene:
-    """``scene_robot.json``: robot name, hand-eye transform (camera to flange,
-    R_c2f (3, 3), t_c2f (3,) mm) and a RobotFrame per image id. The world frame of
-    the scene is the robot base."""
+    """``scene_robot.json``. The world frame of the scene is the robot base.
+
+    Attributes:
+        robot: robot name.
+        R_c2f: (3, 3) hand-eye rotation, camera to flange.
+        t_c2f: (3,) hand-eye translation, camera to flange, mm.
+        frames: a RobotFrame per image id.
+    """
 
     robot: str
     R_c2f: np.ndarray
@@ -92,7 +115,11 @@ class RobotScene:
     frames: dict[int, RobotFrame] = field(default_factory=dict)
 
     def world_to_camera(self, im_id: int) -> tuple[np.ndarray, np.ndarray]:
-        """(R_w2c (3, 3), t_w2c (3,) mm) of image ``im_id``, as in scene_camera.json."""
+        """The world-to-camera pose of image ``im_id``, as in scene_camera.json.
+
+        Returns:
+            R_w2c (3, 3) and t_w2c (3,) mm.
+        """
         fr = self.frames[im_id]
         R_c2b = fr.R_f2b @ self.R_c2f
         t_c2b = fr.R_f2b @ self.t_c2f + fr.t_f2b

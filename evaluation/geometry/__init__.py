@@ -1,1 +1,1 @@
-"""Geometry of poses and models: symmetries (and, later, the rasterizer)."""
+"""Geometry of poses and models: rigid transforms, symmetries and the rotation-axis primitive."""

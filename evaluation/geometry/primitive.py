@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 CUBE, TIP = 15.0, 105.0  # u: cube half-size, bar end (= tip face)
-N_KEYPOINTS = 14  # per axis image, in DESIGN.md's order
+N_KEYPOINTS = 14  # per axis image, in the order of the module docstring
 #: PrimA6D++'s default validity threshold: an axis is valid when its sigma < SIGMA_O (paper: 0.4).
 SIGMA_O = 0.4
 N_SHARED = 9
@@ -39,7 +39,14 @@ def unit(diameter: float) -> float:
 
 
 def keypoints_3d(diameter: float) -> np.ndarray:
-    """(3, 14, 3) keypoints in the model frame (mm) for the x, y and z primitives."""
+    """Keypoints of the x, y and z primitives in the model frame.
+
+    Args:
+        diameter: object diameter, mm.
+
+    Returns:
+        (3, 14, 3) keypoints per axis (x, y, z), in the order of the module docstring, mm.
+    """
     u = unit(diameter)
     corners = np.array(list(itertools.product((-1.0, 1.0), repeat=3))) * CUBE
     out = np.zeros((3, N_KEYPOINTS, 3))
@@ -55,7 +62,14 @@ def keypoints_3d(diameter: float) -> np.ndarray:
 
 
 def boxes(diameter: float) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Axis-aligned boxes (min (3,), max (3,)) in mm: [cube, x bar, y bar, z bar]."""
+    """The primitive's axis-aligned boxes in the model frame.
+
+    Args:
+        diameter: object diameter, mm.
+
+    Returns:
+        [cube, x bar, y bar, z bar], each (min (3,), max (3,)) in mm.
+    """
     u = unit(diameter)
     out = [(np.full(3, -CUBE * u), np.full(3, CUBE * u))]
     for a in range(3):
@@ -69,9 +83,15 @@ def select_keypoints(keypoints_2d: np.ndarray, sigma: np.ndarray, sigma_o: float
                      ) -> tuple[np.ndarray, np.ndarray] | None:
     """Algorithm 1: 2D-3D correspondences from the valid axes.
 
-    keypoints_2d: (3, 14, 2) predicted keypoints (px); sigma: (3,) per-axis sigma.
-    Returns (pts_2d (m, 2), pts_3d (m, 3) mm) with m = 9 + 5 x (valid axes), or None
-    when no axis is valid.
+    Args:
+        keypoints_2d: (3, 14, 2) predicted keypoints, px.
+        sigma: (3,) per-axis sigma; an axis is valid when sigma < sigma_o.
+        sigma_o: validity threshold.
+        diameter: object diameter, mm.
+
+    Returns:
+        (pts_2d (m, 2) px, pts_3d (m, 3) mm) with m = 9 + 5 x (valid axes), or None
+        when no axis is valid.
     """
     valid = np.asarray(sigma) < sigma_o
     if not valid.any():
@@ -88,8 +108,19 @@ def select_keypoints(keypoints_2d: np.ndarray, sigma: np.ndarray, sigma_o: float
 
 def solve_pnp(pts_2d: np.ndarray, pts_3d: np.ndarray, K: np.ndarray, reproj_px: float = 4.0
               ) -> tuple[np.ndarray, np.ndarray] | None:
-    """Pose (R (3, 3), t (3,) mm) from correspondences: EPnP in RANSAC, then
-    Levenberg-Marquardt refinement on the inliers. None when it fails."""
+    """Pose from 2D-3D correspondences: EPnP in RANSAC, then Levenberg-Marquardt
+    refinement on the inliers.
+
+    Args:
+        pts_2d: (m, 2) image points, px.
+        pts_3d: (m, 3) model points, mm.
+        K: (3, 3) intrinsic matrix.
+        reproj_px: RANSAC inlier threshold, px.
+
+    Returns:
+        (R (3, 3), t (3,) mm), model to camera; None when it fails (fewer than 4 points
+        or inliers, or the object behind the camera).
+    """
     p2 = np.ascontiguousarray(pts_2d, np.float64).reshape(-1, 1, 2)
     p3 = np.ascontiguousarray(pts_3d, np.float64).reshape(-1, 1, 3)
     if len(p2) < 4:

@@ -27,7 +27,13 @@ def symmetry_transforms(info: ModelInfo, max_sym_disc_step: float = MAX_SYM_DISC
                         ) -> tuple[np.ndarray, np.ndarray]:
     """All symmetry transforms of a model, identity first.
 
-    Returns R (n, 3, 3) and t (n, 3) in mm; x -> R x + t maps the model onto itself.
+    Args:
+        info: the model's info (its discrete and continuous symmetries).
+        max_sym_disc_step: the largest step (rad) with which continuous symmetries are
+            discretized (BOP's default 0.01).
+
+    Returns:
+        R (n, 3, 3) and t (n, 3) in mm; x -> R x + t maps the model onto itself.
     """
     Rd = np.concatenate([np.eye(3)[None], info.symmetries_discrete[:, :3, :3]])
     td = np.concatenate([np.zeros((1, 3)), info.symmetries_discrete[:, :3, 3]])
@@ -48,9 +54,16 @@ def symmetry_transforms(info: ModelInfo, max_sym_disc_step: float = MAX_SYM_DISC
 
 
 def symmetry_class(info: ModelInfo) -> str:
-    """A short description: ``none``, ``continuous``, ``continuous + discrete``, or
-    ``discrete N-fold (M poses)`` where N is the highest rotation order about any axis
-    and M the number of symmetric poses (the group order, identity included)."""
+    """A short description of a model's symmetries.
+
+    Args:
+        info: the model's info.
+
+    Returns:
+        ``none``, ``continuous``, ``continuous + discrete (M poses)``, or
+        ``discrete N-fold (M poses)`` where N is the highest rotation order about any axis
+        and M the number of symmetric poses (the group order, identity included).
+    """
     n_disc = len(info.symmetries_discrete)
     if info.symmetries_continuous:
         return "continuous" + (f" + discrete ({n_disc + 1} poses)" if n_disc else "")

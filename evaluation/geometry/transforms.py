@@ -47,3 +47,31 @@ def rotation_angle(R: np.ndarray) -> np.ndarray:
     """Rotation angles (rad, in [0, pi]) of rotations (..., 3, 3)."""
     tr = np.trace(R, axis1=-2, axis2=-1)
     return np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0)) -> np.ndarray:
+    """Camera-to-world pose of an OpenCV camera at ``eye`` looking at ``target``.
+
+    OpenCV axes: z along the line of sight (from ``eye`` towards ``target``), x to the
+    right of the image, y down the image, so that the world ``up`` points up in the image.
+    When the line of sight is parallel to ``up`` (looking straight down or up), x is taken
+    perpendicular to the line of sight and the world y axis instead.
+
+    Args:
+        eye: (3,) camera centre in the world frame, mm.
+        target: (3,) point looked at, world frame, mm.
+        up: (3,) world direction that points up in the image (default world z).
+
+    Returns:
+        (4, 4) ``T_world_cam`` (maps camera to world coordinates: rotation columns are the
+        camera's x, y, z axes in the world frame, translation ``eye``). The world-to-camera
+        transform (BOP's ``cam_R_w2c``/``cam_t_w2c``) is its ``inv_T``.
+    """
+    eye = np.asarray(eye, float)
+    z = np.asarray(target, float) - eye
+    z = z / np.linalg.norm(z)
+    x = np.cross(z, np.asarray(up, float))
+    if np.linalg.norm(x) < 1e-9:  # looking straight down or up
+        x = np.cross(z, np.array([0.0, 1.0, 0.0]))
+    x = x / np.linalg.norm(x)
+    return make_T(np.stack([x, np.cross(z, x), z], axis=1), eye)

@@ -1,5 +1,6 @@
 """``datagen render`` end to end at tiny scale, with labels checked independently
-(ray casting the GT models with trimesh, not the rasterizer that made them)."""
+(ray casting the GT models with trimesh, tests/raycast.py, not the rasterizer that made
+them)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import trimesh
 from evaluation import bop, bop19
 from evaluation.geometry import primitive as P
 from tests.cli import BIN, run
+from tests.raycast import cast_depth
 
 REPO = Path(__file__).resolve().parents[2]
 TINY = REPO / "configs" / "datagen" / "tiny.yaml"
@@ -33,22 +35,6 @@ def dataset(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("dg") / "ds"
     _render(out, "--scenes", "2", "--split", "test", "--seed", "3")
     return out
-
-
-def _rays(K: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-    """Unit-z ray directions through pixel centres (x + 0.5, y + 0.5)."""
-    return np.stack([(xs + 0.5 - K[0, 2]) / K[0, 0], (ys + 0.5 - K[1, 2]) / K[1, 1], np.ones(len(xs))], 1)
-
-
-def _cast(mesh: trimesh.Trimesh, K: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """z-depth image (mm) of a camera-frame mesh by ray casting, 0 where missed."""
-    h, w = shape
-    ys, xs = np.mgrid[0:h, 0:w]
-    d = _rays(K, xs.ravel().astype(float), ys.ravel().astype(float))
-    loc, idx, _ = mesh.ray.intersects_location(np.zeros_like(d), d, multiple_hits=False)
-    z = np.zeros(h * w)
-    z[idx] = loc[:, 2]
-    return z.reshape(h, w)
 
 
 def _near_boundary(mask: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray:
@@ -82,7 +68,7 @@ def test_layout_and_readers(dataset):
                 assert gi.visib_fract == pytest.approx(gi.px_count_visib / gi.px_count_all if gi.px_count_all else 0)
                 full = bop.read_mask(bop.image_path(sdir, "mask", im_id, k))
                 assert not (visib[k] & ~full).any()  # visible part inside the silhouette
-    assert bop.read_targets(dataset / "test_targets_bop19.json")
+    assert bop.read_targets(bop.targets_path(dataset, "test"))
 
 
 def test_depth_and_masks_against_ray_casting(dataset):
@@ -97,7 +83,7 @@ def test_depth_and_masks_against_ray_casting(dataset):
             for k, g in enumerate(poses):
                 model = bop.load_model(bop.model_path(dataset / "models", g.obj_id))
                 cam_mesh = trimesh.Trimesh(model.vertices @ g.R.T + g.t, model.faces, process=False)
-                z = _cast(cam_mesh, K, depth.shape)
+                z = cast_depth(cam_mesh, K, depth.shape)
                 visib = bop.read_mask(bop.image_path(sdir, "mask_visib", im_id, k))
                 full = bop.read_mask(bop.image_path(sdir, "mask", im_id, k))
                 if visib.sum() < 10:
@@ -122,7 +108,7 @@ def test_primitive_images_against_ray_casting(dataset):
         parts = []
         for lo, hi in (boxes[0], boxes[1 + a]):
             b = trimesh.creation.box(bounds=np.stack([lo, hi]))
-            parts.append(_cast(trimesh.Trimesh(b.vertices @ g.R.T + g.t, b.faces), K, im.shape[:2]))
+            parts.append(cast_depth(trimesh.Trimesh(b.vertices @ g.R.T + g.t, b.faces), K, im.shape[:2]))
         cube, bar = parts
         owner = np.where((cube > 0) & ((bar == 0) | (cube <= bar)), 0, np.where(bar > 0, 1, -1))
         colour = np.full(im.shape[:2], -1)
@@ -191,7 +177,7 @@ def test_bad_config_names_the_field(tmp_path):
 
 
 def test_scan_sequence_is_consistent_with_the_robot(tmp_path):
-    from slam import kinematics as kin
+    from robot import kinematics as kin
 
     out = tmp_path / "scan"
     r = run("datagen", "scan", "--out", out, "--frames", "12", "--config", TINY, timeout=600)

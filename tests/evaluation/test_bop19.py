@@ -40,7 +40,7 @@ def _dataset(root: Path, visib_c: float, width: int = 640) -> Path:
     vis = {0: [0.9, 0.5, visib_c, 0.8], 2: [0.9, 0.8]}
     bop.write_scene_gt_info(sdir / "scene_gt_info.json", {
         im: [GtInfo((0, 0, 1, 1), (0, 0, 1, 1), 100, 100, int(100 * v), v) for v in vs] for im, vs in vis.items()})
-    bop.write_targets(root / "test_targets_bop19.json",
+    bop.write_targets(bop.targets_path(root, "test"),
                       [Target(1, 0, 1, 2), Target(1, 0, 2, 1), Target(1, 2, 1, 2)])
     return root
 
@@ -83,7 +83,7 @@ def test_mspd_is_normalized_by_image_width(tmp_path):
     # a 7 mm sideways shift at z = 1000: the nearest box face (z = 990) moves by 500 * 7 / 990 px;
     # at width 320 errors are doubled to 7.07 px: correct for thresholds 10..50 = 9 of 10
     ds = _dataset(tmp_path / "ds", 0.05, width=320)
-    bop.write_targets(ds / "test_targets_bop19.json", [Target(1, 2, 1, 1)])
+    bop.write_targets(bop.targets_path(ds, "test"), [Target(1, 2, 1, 1)])
     s = bop19.evaluate(ds, [Estimate(1, 2, 1, 1.0, I3, A + [7.0, 0, 0], 0.1)], metrics=["mspd"])
     assert s.scores["bop19_average_recall_mspd"] == pytest.approx(0.9)
 
@@ -106,7 +106,7 @@ def test_gt_as_estimates_on_real_lmo(lmo_dev):
 def test_vsd_on_the_real_depth_image(lmo_dev, tmp_path):
     """Image 3 has real depth: GT poses give VSD recall 1; a 10 mm push along z does not."""
     gt = bop.read_scene_gt(lmo_dev / "test" / "000002" / "scene_gt.json")
-    targets = [t for t in bop.read_targets(lmo_dev / "test_targets_bop19.json") if t.im_id == 3]
+    targets = [t for t in bop.read_targets(bop.targets_path(lmo_dev, "test")) if t.im_id == 3]
     bop.write_targets(tmp_path / "t.json", targets)
     ests = [Estimate(2, 3, g.obj_id, 1.0, g.R, g.t, 0.1) for g in gt[3]]
     s = bop19.evaluate(lmo_dev, ests, metrics=["bop"], targets_file=tmp_path / "t.json")
@@ -172,8 +172,8 @@ def _two_scenes(tmp_path: Path) -> tuple[Path, list[Estimate]]:
     import shutil
 
     shutil.copytree(bop.scene_dir(ds, "test", 1), bop.scene_dir(ds, "test", 2))
-    ts = bop.read_targets(ds / "test_targets_bop19.json")
-    bop.write_targets(ds / "test_targets_bop19.json", ts + [Target(2, t.im_id, t.obj_id, t.inst_count) for t in ts])
+    ts = bop.read_targets(bop.targets_path(ds, "test"))
+    bop.write_targets(bop.targets_path(ds, "test"), ts + [Target(2, t.im_id, t.obj_id, t.inst_count) for t in ts])
     ests = _ests()
     ests += [Estimate(2, e.im_id, e.obj_id, e.score, e.R, e.t + [1.0, 0, 0], e.time) for e in ests]
     return ds, ests

@@ -231,7 +231,7 @@ def test_targets_writers_of_datagen_and_slam(tmp_path):
     infos = S.synthetic_infos()
     scenes = [S.synthetic_scene(np.random.default_rng(0), 4, 5, S.SimConfig(), infos=infos)]
     S.write_simulation(tmp_path / "sim", scenes, infos)
-    ims = bop.read_targets_bop24(tmp_path / "sim" / "test_targets_bop24.json")
+    ims = bop.read_targets_bop24(bop.targets_path(tmp_path / "sim", "test", protocol="bop24"))
     assert ims == [ImageTarget(1, f.im_id) for f in scenes[0].frames]
 
 
@@ -258,8 +258,8 @@ def _lmo_copy(lmo_dev: Path, root: Path) -> Path:
             info[im].append(_info(0.05 if k % 9 == 0 else 0.1 if k % 9 == 1 else 0.6))
             k += 1
     bop.write_scene_gt_info(dst / "scene_gt_info.json", info)
-    bop.write_targets_bop24(root / "test_targets_bop24.json",
-                            bop.read_targets_bop24(lmo_dev / "test_targets_bop19.json"))
+    bop.write_targets_bop24(bop.targets_path(root, "test", protocol="bop24"),
+                            bop.read_targets_bop24(bop.targets_path(lmo_dev, "test")))
     return root
 
 
@@ -295,6 +295,6 @@ def test_cli_bop24(lmo_dev, tmp_path):
                         str(tmp_path / "ev2")], check=False, capture_output=True, text=True, timeout=120,
                        env={**os.environ, "COLUMNS": "300"})
     assert r.returncode == 2 and "BOP24 family" in r.stderr
-    (ds / "test_targets_bop24.json").write_text("[{\"scene_id\": 2}]")
+    bop.targets_path(ds, "test", protocol="bop24").write_text("[{\"scene_id\": 2}]")
     r = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "test_targets_bop24.json: field '[0].im_id': missing" in r.stderr

@@ -141,7 +141,7 @@ def _dataset(root: Path) -> Path:
     sdir = bop.scene_dir(root, "test", 1)
     bop.write_scene_gt(sdir / "scene_gt.json", {im: [GtPose(1, R, t)] for im, (R, t) in enumerate(POSES)})
     bop.write_scene_camera(sdir / "scene_camera.json", {im: bop.CameraInfo(K, 1.0) for im in range(len(POSES))})
-    bop.write_targets(root / "test_targets_bop19.json", [Target(1, im, 1, 1) for im in range(len(POSES))])
+    bop.write_targets(bop.targets_path(root, "test"), [Target(1, im, 1, 1) for im in range(len(POSES))])
     return root
 
 

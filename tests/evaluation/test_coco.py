@@ -88,7 +88,7 @@ def _dataset(root: Path, scenes: dict[int, tuple[list[int], list[dict]]], target
         bop.write_json(sdir / "scene_gt_coco.json", content)
         if modal and s in modal:
             bop.write_json(sdir / "scene_gt_coco_modal.json", {**content, "annotations": modal[s]})
-    bop.write_targets(root / "test_targets_bop19.json", [bop.Target(s, i, 1, 1) for s, i in targets])
+    bop.write_targets(bop.targets_path(root, "test"), [bop.Target(s, i, 1, 1) for s, i in targets])
     return root
 
 
@@ -148,7 +148,7 @@ def test_datagen_coco_gt_matches_the_mask_images(rendered):
 
 
 def test_gt_as_results_scores_one(rendered, tmp_path):
-    tim = {(t.scene_id, t.im_id) for t in bop.read_targets(rendered / "test_targets_bop19.json")}
+    tim = {(t.scene_id, t.im_id) for t in bop.read_targets(bop.targets_path(rendered, "test"))}
     gt = [(s, a) for s in bop.list_scenes(rendered, "test") for a in coco.load_scene_coco(rendered, "test", s).annotations
           if (s, a["image_id"]) in tim]
     assert len({s for s, _ in gt}) == 2
@@ -247,7 +247,7 @@ def test_only_target_images_are_scored_and_time_is_averaged_per_image(tmp_path):
     assert sc.warnings == ["1 detections are in images that are not targets: left out"]
     # without a targets file every image is scored: image 1 adds a miss and a false positive
     # ranked first -> recall 0 then 1/2 at precision 1/2 -> AP 25.5/101
-    (tmp_path / "ds" / "test_targets_bop19.json").unlink()
+    bop.targets_path(tmp_path / "ds", "test").unlink()
     sc = coco.evaluate(tmp_path / "ds", tmp_path / "res.json")
     assert sc.scores["AP"] == pytest.approx(25.5 / 101) and sc.n_images == 2
     assert sc.warnings == ["no test_targets_bop19.json: every image of split test is scored"]

@@ -1,8 +1,9 @@
 """Depth / instance rasterizers: analytic silhouettes and depths, ROI identity, real data.
 
 Backend-independent tests run on both the OpenGL ``Renderer`` and the numba
-``CpuRenderer`` (fixture ``backend``). Expected values come from ray casting through
-pixel centres (x + 0.5, y + 0.5), never from a renderer itself, except where the two
+``CpuRenderer`` (fixture ``backend``); the GL one is benchmarks/gl_render.py. Expected
+values come from ray casting through pixel centres (x + 0.5, y + 0.5; tests/raycast.py,
+shared with the datagen label tests), never from a renderer itself, except where the two
 backends are compared with each other, and where the CPU kernel is compared bit for bit
 with the vectorized numpy rasterizer it replaced (kept at the end of this file as the
 reference, ``reference_draw``).
@@ -17,9 +18,10 @@ import numpy as np
 import pytest
 import trimesh
 
+from benchmarks.gl_render import Renderer
 from evaluation import bop
 from evaluation.raster import CpuRenderer
-from evaluation.render import Renderer
+from tests.raycast import pixel_rays, slab
 
 W, H = 64, 48
 SQUARE, BOX, APE = 1, 2, 3
@@ -37,22 +39,6 @@ def square(x0: float, x1: float, y0: float, y1: float) -> tuple[np.ndarray, np.n
     """Two triangles spanning [x0, x1] x [y0, y1] at model z = 0 (mm)."""
     v = np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0]], float)
     return v, np.array([[0, 1, 2], [0, 2, 3]])
-
-
-def rays(K: np.ndarray, w: int = W, h: int = H) -> np.ndarray:
-    """(h, w, 3) camera rays K^-1 (x + 0.5, y + 0.5, 1) through pixel centres (z = 1)."""
-    x, y = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
-    return np.stack([x, y, np.ones_like(x)], -1) @ np.linalg.inv(K).T
-
-
-def slab(d: np.ndarray, R, t, lo, hi) -> tuple[np.ndarray, np.ndarray]:
-    """Ray casting of the box [lo, hi] (model mm) at pose R, t: (hit, camera z of entry)."""
-    o = -np.asarray(R).T @ t  # camera centre in model coordinates
-    dm = d @ np.asarray(R)  # ray directions in model coordinates (R^T d)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        a, b = (np.asarray(lo) - o) / dm, (np.asarray(hi) - o) / dm
-    enter, leave = np.minimum(a, b).max(-1), np.maximum(a, b).min(-1)
-    return (enter <= leave) & (enter > 0), enter  # the ray parameter is camera z (d_z = 1)
 
 
 K0 = np.array([[100.0, 0, 32], [0, 100, 24], [0, 0, 1]])
@@ -101,7 +87,7 @@ def test_tilted_plane_depth_is_exact_z_along_pixel_rays(backend):
     K = np.array([[150.0, 0, 80], [0, 150, 60], [0, 0, 1]])
     R, t = rot([1, 0.3, 0], 50), np.array([5.0, -3, 400])
     depth = r.render_depth(7, R, t, K)
-    d = rays(K, 160, 120)
+    d = pixel_rays(K, 160, 120)
     n = R[:, 2]  # plane normal in the camera frame; the plane passes through t
     z = (n @ t) / (d @ n)  # z of the ray-plane intersection (d has z = 1)
     q = (z[..., None] * d - t) @ R  # intersection in model coordinates (R^T (p - t))
@@ -124,7 +110,7 @@ def test_tilted_plane_depth_is_exact_z_along_pixel_rays(backend):
 def test_box_silhouette_and_depth_any_intrinsics(renderer, K):
     R, t = rot([0.2, 1, 0.4], 35), np.array([-8.0, 6, 160])
     depth = renderer.render_depth(BOX, R, t, K)
-    d = rays(K)
+    d = pixel_rays(K, W, H)
     _, z = slab(d, R, t, BOX_LO, BOX_HI)
     inner, _ = slab(d, R, t, BOX_LO + 0.05, BOX_HI - 0.05)
     outer, _ = slab(d, R, t, BOX_LO - 0.05, BOX_HI + 0.05)
@@ -288,7 +274,7 @@ def test_open_box_shows_its_inside_through_the_hole(backend):
         r.add_model(BOX, box.vertices, faces)
         depth = r.render_depth(BOX, np.eye(3), t, K0)
     far = t[2] + BOX_HI[2]
-    xy = rays(K0)[..., :2] * far  # where the pixel rays meet the far face's plane
+    xy = pixel_rays(K0, W, H)[..., :2] * far  # where the pixel rays meet the far face's plane
     inner = (np.abs(xy) < BOX_HI[:2] - 0.05).all(-1)  # through the hole onto the far face
     assert inner.sum() > 150
     np.testing.assert_allclose(depth[inner], far, rtol=1e-6)

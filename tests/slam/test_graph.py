@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from evaluation.geometry.transforms import inv_T, make_T
+from evaluation.geometry.transforms import inv_T, look_at, make_T
 from slam import graph as G
 from slam import simulate as S
 from slam.association import associate
@@ -34,7 +34,7 @@ def _cameras(n: int, rng: np.random.Generator, radius: float = 450.0) -> np.ndar
     for az in np.linspace(-0.8, 0.8, n) + np.pi:
         el = rng.uniform(0.7, 1.1)
         eye = TARGET + radius * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-        out.append(S.look_at(eye, TARGET + rng.normal(size=3) * 10))
+        out.append(look_at(eye, TARGET + rng.normal(size=3) * 10))
     return np.array(out)
 
 
@@ -273,12 +273,13 @@ def test_duplicate_detection_in_one_frame_is_dropped():
 def test_fk_camera_covariance_is_the_joint_noise_propagation_plus_floor():
     """The camera factor's covariance: J diag(sigma_q^2) J^T + floor^2, checked against
     a Monte-Carlo of FK with noisy joints (body-frame deltas, 20k samples, 10 %)."""
-    from slam import kinematics as K
+    from robot import kinematics as K
+    from robot.scan import hand_eye
 
     cfg = load_config(None, **{"camera.joint_sigma_deg": 0.5, "camera.floor_rot_deg": 1e-6,
                                "camera.floor_trans_mm": 1e-6})
     q = K.Q_READY + 0.1
-    T_fc = S.hand_eye()
+    T_fc = hand_eye()
     cov = G.camera_covariance(cfg, q, T_fc)
     rng = np.random.default_rng(0)
     T0 = K.camera_pose(q, T_fc)

@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from evaluation import bop
 from evaluation.geometry.transforms import inv_T
-from slam import kinematics as K
+from robot import kinematics as K
 from slam import simulate as S
 
 INFOS = S.synthetic_infos()
@@ -80,6 +80,6 @@ def test_written_dataset_reads_back(tmp_path):
             np.testing.assert_allclose(cams[im].R_w2c, T_cw[:3, :3], atol=1e-12)
             for g, T in zip(gt[im], sc.T_wm):
                 np.testing.assert_allclose(g.t, (T_cw @ T)[:3, 3], atol=1e-9)
-    targets = bop.read_targets(tmp_path / "test_targets_bop19.json")
+    targets = bop.read_targets(bop.targets_path(tmp_path, "test"))
     assert len(targets) == 2 * 5 * 4  # 4 different object ids per image
     assert set(bop.read_models_info(tmp_path / "models" / "models_info.json")) == set(INFOS)

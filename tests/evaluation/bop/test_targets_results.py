@@ -15,7 +15,7 @@ def test_targets_round_trip_and_real_file(tmp_path, lmo_dev):
     ts = [Target(2, 3, 5, 1), Target(1, 0, 1, 2)]
     bop.write_targets(tmp_path / "t.json", ts)
     assert bop.read_targets(tmp_path / "t.json") == sorted(ts, key=lambda t: (t.scene_id, t.im_id, t.obj_id))
-    real = bop.read_targets(lmo_dev / "test_targets_bop19.json")
+    real = bop.read_targets(bop.targets_path(lmo_dev, "test"))
     assert len(real) == 144 and real[0] == Target(scene_id=2, im_id=3, obj_id=1, inst_count=1)
 
 

@@ -1,4 +1,4 @@
-"""Tests of slam.kinematics (Franka Emika Panda, mm and rad).
+"""Tests of robot.kinematics (Franka Emika Panda, mm and rad).
 
 Expected values are derived by hand below, independently of the DH code:
 
@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from slam import kinematics as K
+from robot import kinematics as K
 
 Q_MIN = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
 Q_MAX = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])

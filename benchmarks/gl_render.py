@@ -1,5 +1,11 @@
 """Exact depth and instance-mask rasterizer on a headless OpenGL context (EGL).
 
+The reference GPU path of the benchmarks (``render_speed.py``, ``bop19_speed.py``) and of
+the backend-parametrized tests (tests/evaluation/test_render.py); the toolkit itself
+renders with the CPU rasterizer :class:`evaluation.raster.CpuRenderer`, which has the same
+API and pixels. Import it as ``benchmarks.gl_render`` with the repository root on
+``sys.path``.
+
 One :class:`Renderer` holds one EGL context, one off-screen framebuffer of a fixed
 size and the meshes uploaded once by object id; every call reuses them.
 
@@ -55,15 +61,16 @@ import numpy as np  # noqa: E402
 try:
     import OpenGL  # noqa: E402, F401
 except ImportError:  # the base install: evaluation rasterizes on the CPU (evaluation.raster)
-    raise ImportError("evaluation.render needs PyOpenGL: pip install 'prima6d[eval-extra]' "
-                      "(evaluation itself uses the CPU rasterizer, evaluation.raster)") from None
+    raise ImportError("benchmarks/gl_render.py needs PyOpenGL (it comes with pyrender: pip "
+                      "install 'prima6d[model]'); evaluation itself uses the CPU rasterizer, "
+                      "evaluation.raster") from None
 from OpenGL import EGL as egl  # noqa: E402
 from OpenGL import GL as gl  # noqa: E402
 from OpenGL import platform as gl_platform  # noqa: E402
 from OpenGL._opaque import opaque_pointer_cls  # noqa: E402
 from OpenGL.error import GLError  # noqa: E402
 
-from .raster import Rect, RendererBase, check_mesh, mesh_bounds  # noqa: E402
+from evaluation.raster import Rect, RendererBase, check_mesh, mesh_bounds  # noqa: E402
 
 __all__ = ["Rect", "Renderer"]
 

@@ -1,8 +1,9 @@
 """Kinematics of a Franka Emika Panda arm (millimetres and radians).
 
-Used by ``datagen`` to generate robot scan sequences (a camera on the flange) and by
-``slam`` to turn recorded joint angles into camera-pose factors. This module imports
-only numpy and scipy, so that both packages can use it without an import cycle.
+Used by ``datagen`` to generate robot scan sequences (a camera on the flange, through
+``robot.scan``) and by ``slam`` to turn recorded joint angles into camera-pose factors.
+This module imports only numpy, scipy and ``evaluation.geometry``, so that both packages
+can use it without importing each other.
 
 Model
 -----
@@ -428,7 +429,8 @@ def _knot_frames(q_waypoints: np.ndarray, n_frames: int, timing: str) -> np.ndar
     elif timing == "distance":
         seg = np.max(np.abs(np.diff(q_waypoints, axis=0)), axis=1)
         total = float(seg.sum())
-        frac = np.linspace(0.0, 1.0, K) if total <= 0 else np.concatenate([[0.0], np.cumsum(seg)]) / total
+        frac = (np.linspace(0.0, 1.0, K) if total <= 0
+                else np.concatenate([[0.0], np.cumsum(seg)]) / total)
     else:
         raise ValueError(f"timing must be 'uniform' or 'distance', got {timing!r}")
     idx = np.rint(frac * (n_frames - 1)).astype(int)
