@@ -55,7 +55,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 from numba import njit
-from scipy.spatial import ConvexHull, QhullError, cKDTree
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from evaluation.bop.atomic import write_json
@@ -63,6 +63,7 @@ from evaluation.bop.models import (
     ContinuousSymmetry,
     ModelInfo,
     compute_model_info,
+    diameter,
     info_to_json,
     load_model,
     model_path,
@@ -357,43 +358,6 @@ def _list_distances(P, T, cen, rad, indptr, indices, out):
                 continue
             best = min(best, _tri_d2(px, py, pz, T, j))
         out[i] = np.sqrt(best)
-
-
-@njit(**_JIT)
-def _max_pair_distance(P, r):
-    """Max. distance between two rows of P (n, 3), sorted by decreasing distance r (n,) to
-    some centre: a pair (i, j) is skipped once r[i] + r[j] (its upper bound) cannot beat
-    the best so far."""
-    best = 0.0
-    for i in range(P.shape[0]):
-        if r[i] + r[0] <= best:
-            break
-        for j in range(i + 1, P.shape[0]):
-            if r[i] + r[j] <= best:
-                break
-            dx, dy, dz = P[i, 0] - P[j, 0], P[i, 1] - P[j, 1], P[i, 2] - P[j, 2]
-            best = max(best, np.sqrt(dx * dx + dy * dy + dz * dz))
-    return best
-
-
-def diameter(vertices: np.ndarray) -> float:
-    """Max. distance between two vertices, as bop_toolkit's calc_pts_diameter and
-    ``compute_model_info`` (over the convex-hull vertices), without the pairwise matrix.
-
-    Args:
-        vertices: (n, 3) vertices, mm.
-
-    Returns:
-        The diameter, mm.
-    """
-    pts = np.asarray(vertices, dtype=np.float64)
-    try:
-        hull = pts[ConvexHull(pts).vertices] if len(pts) > 64 else pts
-    except (QhullError, ValueError):  # degenerate (flat) point sets have no 3-D hull
-        hull = pts
-    r = np.linalg.norm(hull - 0.5 * (hull.min(axis=0) + hull.max(axis=0)), axis=1)
-    order = np.argsort(-r, kind="stable")
-    return float(_max_pair_distance(np.ascontiguousarray(hull[order]), r[order]))
 
 
 class MeshDistance:

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-from scipy.spatial.distance import pdist
+from numba import njit
+from scipy.spatial import ConvexHull, QhullError
 
 from .atomic import write_bytes, write_json
 from .validate import (
@@ -130,6 +131,43 @@ def write_models_info(path: str | Path, infos: dict[int, ModelInfo]) -> None:
     write_json(path, {int(k): info_to_json(v) for k, v in infos.items()})
 
 
+@njit(cache=True, nogil=True)
+def _max_pair_distance(P, r):
+    """Max. distance between two rows of P (n, 3), sorted by decreasing distance r (n,) to
+    some centre: a pair (i, j) is skipped once r[i] + r[j] (its upper bound) cannot beat
+    the best so far."""
+    best = 0.0
+    for i in range(P.shape[0]):
+        if r[i] + r[0] <= best:
+            break
+        for j in range(i + 1, P.shape[0]):
+            if r[i] + r[j] <= best:
+                break
+            dx, dy, dz = P[i, 0] - P[j, 0], P[i, 1] - P[j, 1], P[i, 2] - P[j, 2]
+            best = max(best, np.sqrt(dx * dx + dy * dy + dz * dz))
+    return best
+
+
+def diameter(vertices: np.ndarray) -> float:
+    """Max. distance between two vertices, as bop_toolkit's calc_pts_diameter: over the
+    convex-hull vertices, pairs pruned by their distance bound, without the pairwise matrix.
+
+    Args:
+        vertices: (n, 3) vertices, mm.
+
+    Returns:
+        The diameter, mm.
+    """
+    pts = np.asarray(vertices, dtype=np.float64)
+    try:
+        hull = pts[ConvexHull(pts).vertices] if len(pts) > 64 else pts
+    except (QhullError, ValueError):  # degenerate (flat) point sets have no 3-D hull
+        hull = pts
+    r = np.linalg.norm(hull - 0.5 * (hull.min(axis=0) + hull.max(axis=0)), axis=1)
+    order = np.argsort(-r, kind="stable")
+    return float(_max_pair_distance(np.ascontiguousarray(hull[order]), r[order]))
+
+
 def compute_model_info(
     vertices: np.ndarray,
     symmetries_discrete: np.ndarray | None = None,
@@ -138,7 +176,7 @@ def compute_model_info(
     """ModelInfo (``models_info.json`` entry) of a model.
 
     The diameter is the max. distance between two vertices (as bop_toolkit's
-    calc_pts_diameter), computed exactly over the convex-hull vertices.
+    calc_pts_diameter), computed exactly by :func:`diameter`.
 
     Args:
         vertices: (n, 3) model vertices, mm.
@@ -150,11 +188,7 @@ def compute_model_info(
     """
     pts = np.asarray(vertices, dtype=np.float64)
     vmin, vmax = pts.min(axis=0), pts.max(axis=0)
-    try:
-        hull = pts[trimesh.convex.convex_hull(pts).vertices] if len(pts) > 64 else pts
-    except Exception:  # degenerate (flat) point sets have no 3-D hull
-        hull = pts
-    d = pdist(hull).max() if len(hull) > 1 else 0.0
+    d = diameter(pts)
     disc = np.zeros((0, 4, 4)) if symmetries_discrete is None else np.asarray(symmetries_discrete)
     return ModelInfo(
         diameter=float(d), min=vmin, size=vmax - vmin,
@@ -310,6 +344,7 @@ def save_model(
 
 
 __all__ = [
+    "diameter",
     "ContinuousSymmetry",
     "ModelInfo",
     "compute_model_info",
