@@ -24,9 +24,9 @@ from datagen.writer import SceneWriter
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--objects", type=int, default=10)
+    ap.add_argument("--n-objects", type=int, default=10)
     a = ap.parse_args()
-    base = {"objects.per_scene": (a.objects, a.objects), "objects.distractors": (0, 0),
+    base = {"objects.per_scene": (a.n_objects, a.n_objects), "objects.distractors": (0, 0),
             "camera.distance": (700.0, 800.0), "camera.elevation": (60.0, 75.0),
             "camera.look_at_jitter": 0.0, "images_per_scene": a.repeats + 1}
     s = sets.resolve("builtin")

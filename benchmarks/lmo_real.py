@@ -55,28 +55,28 @@ def real_copy(lmo: Path, dst: Path, obj_ids: list[int]) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--lmo", type=Path, default=REPO.parent / "shared" / "datasets" / "lmo-dev")
-    ap.add_argument("--objects", default="1,8,10", help="LM-O object ids (1 ape, 8 driller, 10 eggbox, ...)")
+    ap.add_argument("--obj-ids", default="1,8,10", help="LM-O object ids (1 ape, 8 driller, 10 eggbox, ...)")
     ap.add_argument("--scenes", type=int, default=40, help="synthetic training scenes (5 images each)")
     ap.add_argument("--config", type=Path, default=REPO / "configs" / "model" / "tiny.yaml")
     ap.add_argument("--epochs", type=int, default=30, help="pose network epochs (the demo's 30)")
     ap.add_argument("--out", type=Path, default=REPO / "out" / "lmo-real")
     args = ap.parse_args()
     out: Path = args.out
-    ids = [int(o) for o in args.objects.split(",")]
+    ids = [int(o) for o in args.obj_ids.split(",")]
     synth, real, run = out / "synth", out / "lmo", out / "run"
     csv, ev = out / "prima6d_lmo-test.csv", out / "eval"
     # render, train and gtinfo (no outputs listed) always run and skip their own complete work;
     # predict and evaluate run when their outputs are missing
     stages = [
         Stage("datagen render", "", (console_script("datagen"), "render", "--objects", str(args.lmo),
-                                     *[a for o in ids for a in ("--obj-ids", str(o))], "--out", str(synth),
+                                     *[a for o in ids for a in ("--obj-ids", str(o))], "--dataset", str(synth),
                                      "--split", "train_pbr", "--scenes", str(args.scenes), "--config",
                                      str(REPO / "configs" / "datagen" / "lmo-train.yaml"), "--resume"), ()),
-        Stage("model train", "", (console_script("model"), "train", "--data", str(synth), "--split", "train_pbr", "--out",
-                                  str(run), "--objects", args.objects, "--config", str(args.config), "--no-segnet",
+        Stage("model train", "", (console_script("model"), "train", "--dataset", str(synth), "--split", "train_pbr", "--run",
+                                  str(run), "--obj-ids", args.obj_ids, "--config", str(args.config), "--no-segnet",
                                   "--resume", "--epochs", str(args.epochs)), ()),
         Stage("datagen gtinfo", "", (console_script("datagen"), "gtinfo", "--dataset", str(real), "--split", "test"), ()),
-        Stage("model predict", "", (console_script("model"), "predict", "--data", str(real), "--split", "test", "--weights",
+        Stage("model predict", "", (console_script("model"), "predict", "--dataset", str(real), "--split", "test", "--run",
                                     str(run), "--out", str(csv), "--detections", "gt", "--sigma-o", "inf"), (csv,)),
         Stage("evaluate", "", (console_script("evaluate"), "--metric", "mssd,mspd", "--dataset", str(real), "--split", "test",
                                "--results", str(csv), "--out", str(ev)), (ev / "scores.json",)),
@@ -92,7 +92,7 @@ def main() -> None:
     s = json.loads((ev / "scores.json").read_text())
     n_train = sum(1 for _ in (synth / "train_pbr").glob("*/rgb/*"))
     epochs = json.loads((run / "run.json").read_text())["config"]["train"]["epochs"]
-    print(f"\nscale: {n_train} synthetic training images (objects {args.objects}), {epochs} epochs "
+    print(f"\nscale: {n_train} synthetic training images (objects {args.obj_ids}), {epochs} epochs "
           f"({args.config.name}); test: {len(list((real / 'test').glob('*/rgb/*')))} real LM-O images, "
           "GT detections, full axis (sigma_o inf), no ICP")
     print(f"{'obj':>5} {'AR_mssd':>8} {'AR_mspd':>8}")

@@ -124,14 +124,14 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=REPO / "out" / "bench-model")
     ap.add_argument("--train-scenes", type=int, default=12)
     ap.add_argument("--test-scenes", type=int, default=3)
-    ap.add_argument("--objects", default="10,5")
+    ap.add_argument("--obj-ids", default="10,5")
     ap.add_argument("--config", type=Path, default=REPO / "configs" / "model" / "tiny.yaml")
     ap.add_argument("--epochs", type=int, default=None)
     ap.add_argument("--skip-speed", action="store_true")
     args = ap.parse_args()
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    ids = [int(v) for v in args.objects.split(",")]
+    ids = [int(v) for v in args.obj_ids.split(",")]
     report: dict = {"scale": {}}
 
     if not args.skip_speed:
@@ -145,16 +145,16 @@ def main() -> None:
     data = out / "data"
     dg_cfg = str(REPO / "configs" / "datagen" / "demo-train.yaml")
     obj_args = [a for o in ids for a in ("--obj-ids", str(o))]
-    t = _sh("datagen", "render", "--objects", "builtin", *obj_args, "--out", str(data), "--split", "train_pbr",
+    t = _sh("datagen", "render", "--objects", "builtin", *obj_args, "--dataset", str(data), "--split", "train_pbr",
             "--scenes", str(args.train_scenes), "--config", dg_cfg, "--seed", "1", "--resume")
-    t += _sh("datagen", "render", "--objects", "builtin", *obj_args, "--out", str(data), "--split", "test",
+    t += _sh("datagen", "render", "--objects", "builtin", *obj_args, "--dataset", str(data), "--split", "test",
              "--scenes", str(args.test_scenes), "--config", dg_cfg, "--seed", "1000", "--resume")
     report["scale"]["datagen_s"] = round(t, 1)
 
     run = out / "run"
     t0 = time.perf_counter()
-    cmd = ["model", "train", "--data", str(data), "--objects", args.objects, "--config", str(args.config),
-           "--out", str(run), "--no-segnet", "--resume"]
+    cmd = ["model", "train", "--dataset", str(data), "--obj-ids", args.obj_ids, "--config", str(args.config),
+           "--run", str(run), "--no-segnet", "--resume"]
     if args.epochs:
         cmd += ["--epochs", str(args.epochs)]
     _sh(*cmd)
@@ -172,7 +172,7 @@ def main() -> None:
     report["accuracy"] = {}
     for name, sigma_o in (("valid-axis", "0.4"), ("full-axis", "1e9")):
         csv = out / f"prima6d{name.replace('-', '')}_bench-test.csv"
-        _sh("model", "predict", "--data", str(data), "--split", "test", "--weights", str(run), "--out", str(csv),
+        _sh("model", "predict", "--dataset", str(data), "--split", "test", "--run", str(run), "--out", str(csv),
             "--detections", "gt", "--sigma-o", sigma_o)
         ev = out / f"eval-{name}"
         _sh("evaluate", "--metric", "bop,add", "--dataset", str(data), "--split", "test", "--results", str(csv),

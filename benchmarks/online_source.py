@@ -91,7 +91,7 @@ def consumer_rate(cfg, repeats: int) -> list[float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--config", type=Path, default=REPO / "configs" / "model" / "cpu.yaml")
-    ap.add_argument("--objects", default="10,5")
+    ap.add_argument("--obj-ids", default="10,5")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "online_source.json")
     a = ap.parse_args()
@@ -102,7 +102,7 @@ def main() -> None:
           f"camera {cfg.data.online.width}x{cfg.data.online.height} fx {cfg.data.online.fx}, "
           f"distance {list(cfg.data.online.distance)} mm; {os.cpu_count()} CPUs")
     print(f"{'object':>6} {'source crops/s':>15} {'training crops/s':>17} {'ratio':>6}")
-    for o in (int(v) for v in a.objects.split(",")):
+    for o in (int(v) for v in a.obj_ids.split(",")):
         src = source_rate(o, cfg, a.repeats)
         s, c = statistics.median(src), statistics.median(consumer)
         rows.append({"obj_id": o, "source_crops_per_s": src, "training_crops_per_s": consumer,

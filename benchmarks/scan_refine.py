@@ -60,36 +60,36 @@ def _fmt(j: dict, key: str) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=REPO / "out" / "bench-scan")
-    ap.add_argument("--weights", type=Path, default=REPO / "out" / "bench-model" / "run")
-    ap.add_argument("--objects", default="10,5")
+    ap.add_argument("--run", type=Path, default=REPO / "out" / "bench-model" / "run")
+    ap.add_argument("--obj-ids", default="10,5")
     ap.add_argument("--frames", type=int, default=12)
     ap.add_argument("--sigma-o", default="0.4", help="model-valid rows; model-full accepts every axis")
     args = ap.parse_args()
     out: Path = args.out
     scan = out / "scan"
-    ids = [a for o in args.objects.split(",") for a in ("--obj-ids", o)]
-    t_scan, _ = _sh("datagen", "scan", "--objects", "builtin", *ids, "--out", str(scan), "--scenes", "1",
+    ids = [a for o in args.obj_ids.split(",") for a in ("--obj-ids", o)]
+    t_scan, _ = _sh("datagen", "scan", "--objects", "builtin", *ids, "--dataset", str(scan), "--scenes", "1",
                     "--frames", str(args.frames), "--config", str(REPO / "configs" / "datagen" / "demo-train.yaml"),
                     "--seed", "7", "--resume")
     sources: dict[str, tuple[Path, Path]] = {}
     sim = out / "sim"
     if not sim.is_dir():
-        _sh("slam", "simulate", "--data", str(scan), "--out", str(sim), "--seed", "3")
+        _sh("slam", "simulate", "--dataset", str(scan), "--out", str(sim), "--seed", "3")
     sim_csv = next(sim.glob("sim_*-test.csv"))
     sources["simulated"] = (sim, sim_csv)
     empty = []
-    if (args.weights / "run.json").is_file():
+    if (args.run / "run.json").is_file():
         for name, sigma_o in (("model-valid", args.sigma_o), ("model-full", "1e9")):
             pred = out / f"prima6d{name.replace('-', '')}_scan-test.csv"
             if not pred.is_file():
-                _sh("model", "predict", "--data", str(scan), "--split", "test", "--weights", str(args.weights),
+                _sh("model", "predict", "--dataset", str(scan), "--split", "test", "--run", str(args.run),
                     "--out", str(pred), "--detections", "gt", "--sigma-o", sigma_o)
             if len(pred.read_text().splitlines()) > 1:
                 sources[name] = (scan, pred)
             else:
                 empty.append(f"{name} (sigma_o {sigma_o}): no estimate, no axis valid")
-    print(f"scale: 1 scan of {args.frames} frames (objects {args.objects}), rendered in {t_scan:.0f} s; "
-          f"model: {args.weights if (args.weights / 'run.json').is_file() else 'none'}")
+    print(f"scale: 1 scan of {args.frames} frames (objects {args.obj_ids}), rendered in {t_scan:.0f} s; "
+          f"model: {args.run if (args.run / 'run.json').is_file() else 'none'}")
     for e in empty:
         print(f"  {e}")
     print(f"{'measurements':<12} {'stage':<12} " + " ".join(f"{k.replace('bop19_average_recall', 'AR'):>10}"
@@ -98,7 +98,7 @@ def main() -> None:
     for name, (data, csv) in sources.items():
         refined = out / f"refined{name}_scan-test.csv"
         if not refined.is_file():
-            _sh("slam", "refine", "--data", str(data), "--split", "test", "--results", str(csv), "--out",
+            _sh("slam", "refine", "--dataset", str(data), "--split", "test", "--results", str(csv), "--out",
                 str(refined), "--quiet")
         # scored against the rendered scan (its depth serves VSD; the simulation copies its GT)
         single = _score(scan, "test", csv, out / f"eval-{name}-single")

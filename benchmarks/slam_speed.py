@@ -41,7 +41,7 @@ def accuracy(scene: S.SimScene, res, infos, forms, pts) -> tuple[np.ndarray, np.
     before, after = [], []
     for k, (f, tr) in enumerate(zip(scene.frames, scene.truth)):
         T_cw = inv_T(scene.T_wc_true[k])
-        for d, j in zip(f.detections, tr):
+        for d, j in zip(f.measurements, tr):
             before.append(_err(forms[d.obj_id], infos[d.obj_id], pts[d.obj_id], d.R, d.t, T_cw @ scene.T_wm[j]))
     match = S.match_landmarks(scene, res.observations)
     main = {}  # per true instance its landmark with the most views (the top score, as BOP ranks)
@@ -71,7 +71,7 @@ def batch_resolve_ms(scene: S.SimScene, forms, cfg, at: list[int]) -> dict[int, 
     graph, values = G.base_graph(cfg)
     out = {}
     for i, fr in enumerate(scene.frames):
-        obs, _ = associate(landmarks, i, fr.T_wc, list(fr.detections), forms, cfg.association.gate)
+        obs, _ = associate(landmarks, i, fr.T_wc, list(fr.measurements), forms, cfg.association.gate)
         g, v = G.frame_graph(i, fr.T_wc, fr.cov, obs, landmarks, cfg, scene.frames[i - 1].T_wc if i else None)
         graph.push_back(g)
         values.insert(v)
@@ -85,7 +85,7 @@ def batch_resolve_ms(scene: S.SimScene, forms, cfg, at: list[int]) -> dict[int, 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3)
-    ap.add_argument("--objects", type=int, default=20)
+    ap.add_argument("--n-objects", type=int, default=20)
     ap.add_argument("--frames", type=int, default=300)
     a = ap.parse_args()
     infos = S.synthetic_infos()
@@ -97,7 +97,7 @@ def main() -> None:
              "isam_total": [], "ratio": []}
     acc: dict[str, list[np.ndarray]] = {}
     for run in range(a.runs):
-        sc = S.synthetic_scene(np.random.default_rng([7, run]), a.objects, a.frames, gauss, infos=infos)
+        sc = S.synthetic_scene(np.random.default_rng([7, run]), a.n_objects, a.frames, gauss, infos=infos)
         cfg_i = load_config(None, **{"solver.mode": "isam2"})
         cfg_b = load_config(None, **{"solver.mode": "batch"})
         forms = resolve_forms(infos, sc.frames, cfg_i)
@@ -121,7 +121,7 @@ def main() -> None:
         acc.setdefault("gaussian: iSAM2", []).append(np.r_[af.mean(axis=0), n_extra])
         acc.setdefault("gaussian: batch LM", []).append(np.r_[accuracy(sc, r_b, infos, forms, pts)[1].mean(axis=0),
                                                              n_extra])
-        so = S.synthetic_scene(np.random.default_rng([8, run]), a.objects, a.frames, outl, infos=infos)
+        so = S.synthetic_scene(np.random.default_rng([8, run]), a.n_objects, a.frames, outl, infos=infos)
         for kernel in ("none", "cauchy"):
             cfg = load_config(None, **{"solver.mode": "isam2", "robust.kernel": kernel})
             r = refine_sequence(so.frames, resolve_forms(infos, so.frames, cfg), cfg, track_online=False)
@@ -132,7 +132,7 @@ def main() -> None:
         print(f"run {run + 1}/{a.runs}: iSAM2 median {speed['med'][-1]:.2f} ms, batch {speed['batch'][-1]:.2f} s",
               flush=True)
     med = {k: float(np.median(v)) for k, v in speed.items()}
-    print(f"\n{a.objects} objects x {a.frames} frames, median of {a.runs} runs")
+    print(f"\n{a.n_objects} objects x {a.frames} frames, median of {a.runs} runs")
     print(f"{'iSAM2 update, median':<44}{med['med']:>10.2f} ms   (target <= 5 ms)")
     print(f"{'iSAM2 update, 95th percentile':<44}{med['p95']:>10.2f} ms")
     print(f"{'iSAM2 update, max':<44}{med['max']:>10.2f} ms")

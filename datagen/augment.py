@@ -199,8 +199,15 @@ class AugmentConfig(StrictConfig):
 
 def load_config(path: str | Path, **overrides: object) -> AugmentConfig:
     """Read an augmentation YAML with the project's strict loader (duplicate keys and
-    unknown fields are errors), then apply dotted overrides such as ``{"blur.p": 0.5}``
-    (None values are skipped); an empty file is the identity.
+    unknown fields are errors); an empty file is the identity.
+
+    Args:
+        path: the YAML file.
+        **overrides: dotted overrides applied after reading, such as ``{"blur.p": 0.5}``;
+            None values are skipped.
+
+    Returns:
+        The validated config.
 
     Raises:
         ConfigError: (a ValueError) in one line naming the file and the field.
@@ -315,10 +322,19 @@ class Augmenter:
                  background: np.ndarray | None = None) -> np.ndarray:
         """Augment one image.
 
-        image: (H, W, 3) uint8 RGB (not modified). mask: (H, W) bool, True on the object, or
-        None (background replacement is then skipped and patches are placed in the whole image).
-        rng: the only source of randomness. background: optional (H, W, 3) uint8 image used by
-        the background op instead of its configured sources. Returns a new (H, W, 3) uint8 image.
+        Args:
+            image: (H, W, 3) uint8 RGB (not modified).
+            mask: (H, W), True (nonzero) on the object, or None (background replacement is
+                then skipped and patches are placed in the whole image).
+            rng: the only source of randomness.
+            background: optional (H, W, 3) uint8 image used by the background op instead of
+                its configured sources.
+
+        Returns:
+            A new (H, W, 3) uint8 RGB image.
+
+        Raises:
+            ValueError: ``image``, ``mask`` or ``background`` has the wrong shape or dtype.
         """
         if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
             raise ValueError(f"image must be (H, W, 3) uint8, got {image.shape} {image.dtype}")

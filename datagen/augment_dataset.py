@@ -38,10 +38,24 @@ def _link_tree(src: Path, dst: Path, skip: str) -> None:
 
 
 def augment_split(dataset: str | Path, split: str, out_split: str, config: str | Path, seed: int = 0,
-                  progress: Callable[[int, int], None] | None = None) -> int:
-    """Augment every RGB image of ``split`` into ``out_split``; returns the images written."""
+                  progress: Callable[[int, int], None] | None = None,
+                  overrides: dict[str, object] | None = None) -> int:
+    """Augment every RGB image of ``split`` into ``out_split`` (labels linked).
+
+    Args:
+        dataset: BOP dataset folder.
+        split: the source split, e.g. ``train_pbr``.
+        out_split: the split to write; its complete scenes are kept (resumable).
+        config: augmentation YAML (configs/augment/*.yaml).
+        seed: random seed.
+        progress: progress(done, total), called per scene.
+        overrides: dotted config overrides, e.g. ``{"blur.p": 0.5}``.
+
+    Returns:
+        The number of images written.
+    """
     dataset = Path(dataset)
-    aug = build(load_config(config))
+    aug = build(load_config(config, **(overrides or {})))
     scenes = bop.list_scenes(dataset, split)
     n = 0
     for k, s in enumerate(scenes):

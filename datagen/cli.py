@@ -13,7 +13,7 @@ from rich.table import Table
 
 from evaluation import bop
 from evaluation.geometry.symmetry import symmetry_class
-from prima6d_common.cli import run
+from prima6d_common.cli import parse_obj_ids, parse_sets, renamed, run
 from prima6d_common.progress import progress
 
 from .config import ConfigError
@@ -24,15 +24,17 @@ app = typer.Typer(help="Synthetic BOP data generation.", no_args_is_help=True, a
 objects_app = typer.Typer(help="Object sets: builtin | lmo | tless | ycbv | PATH.", no_args_is_help=True)
 app.add_typer(objects_app, name="objects")
 
-SetOpt = Annotated[str, typer.Option("--set", help="builtin, a BOP dataset name (lmo, tless, ycbv, ...) or a path.")]
+SetOpt = Annotated[str | None, typer.Option("--objects", help="Object set: builtin, a BOP dataset name (lmo, tless, "
+                                            "ycbv, ...) or a path (default: builtin).")]
+OldSetOpt = Annotated[str | None, typer.Option("--set", hidden=True, help="Old name of --objects.")]
 BopRootOpt = Annotated[Path | None, typer.Option("--bop-root", help="Folder holding BOP datasets "
                                                  "(default: $BOP_DATASETS).")]
 
 
 @objects_app.command("list")
-def objects_list(set_name: SetOpt = "builtin", bop_root: BopRootOpt = None) -> None:
+def objects_list(set_name: SetOpt = None, bop_root: BopRootOpt = None, old_set: OldSetOpt = None) -> None:
     """List the objects of a set with their size and symmetry class."""
-    obj_set = sets.resolve(set_name, bop_root)
+    obj_set = sets.resolve(renamed(set_name, old_set, "--objects", "--set") or "builtin", bop_root)
     table = Table(title=f"object set '{obj_set.name}' ({obj_set.models_dir})")
     for col in ("id", "name", "symmetry", "diameter mm", "size x/y/z mm"):
         table.add_column(col, justify="right" if col in ("id", "diameter mm") else "left")
@@ -46,19 +48,19 @@ def objects_list(set_name: SetOpt = "builtin", bop_root: BopRootOpt = None) -> N
 @objects_app.command("export")
 def objects_export(out: Annotated[Path, typer.Option("--out", help="Output folder (gets models/ "
                                                      "and models_eval/).")],
-                   set_name: SetOpt = "builtin", bop_root: BopRootOpt = None) -> None:
+                   set_name: SetOpt = None, bop_root: BopRootOpt = None, old_set: OldSetOpt = None) -> None:
     """Write a set's BOP models folders (models/, models_eval/) to OUT."""
-    obj_set = sets.resolve(set_name, bop_root)
+    obj_set = sets.resolve(renamed(set_name, old_set, "--objects", "--set") or "builtin", bop_root)
     sets.export(obj_set, out)
     n = len(obj_set.obj_ids)
     typer.echo(f"wrote {n} models of '{obj_set.name}' to {out / 'models'}"
                + (f" and {out / 'models_eval'}" if obj_set.models_eval_dir else ""))
 
 
-def _generate(out: Path, objects: str, obj_ids: list[int] | None, split: str, scenes: int,
-              images_per_scene: int | None, config: Path | None, spp: int | None, width: int | None,
-              height: int | None, seed: int, workers: int, scheduler: str | None, resume: bool,
-              bop_root: Path | None, scan: bool) -> None:
+def _generate(dataset: Path | None, old_out: Path | None, objects: str, obj_ids: list[str] | None, split: str,
+              scenes: int, images_per_scene: int | None, config: Path | None, sets: list[str] | None,
+              spp: int | None, width: int | None, height: int | None, seed: int, workers: int,
+              scheduler: str | None, resume: bool, bop_root: Path | None, scan: bool) -> None:
     """``datagen render`` / ``scan``: :func:`datagen.pipeline.generate` with a progress bar."""
     import contextlib
     import time
@@ -67,6 +69,13 @@ def _generate(out: Path, objects: str, obj_ids: list[int] | None, split: str, sc
 
     from . import pipeline
 
+    out = renamed(dataset, old_out, "--dataset", "--out", required=True)
+    ids = parse_obj_ids(obj_ids)
+    overrides = parse_sets(sets)
+    for key, value in {"render.spp": spp, "camera.width": width, "camera.height": height,
+                       "images_per_scene": images_per_scene}.items():
+        if value is not None:  # the dedicated flags win over --set
+            overrides[key] = value
     with contextlib.ExitStack() as stack:
         bar: list = []  # (progress, task, start, images shown), opened when rendering starts
 
@@ -82,9 +91,7 @@ def _generate(out: Path, objects: str, obj_ids: list[int] | None, split: str, sc
                 prog.update(task, advance=done - shown,
                             description=f"{pipeline.elapsed_rate(start, done):.2f} img/s")
 
-        overrides = {"render.spp": spp, "camera.width": width, "camera.height": height,
-                     "images_per_scene": images_per_scene}
-        s = pipeline.generate(out, objects, obj_ids, split, scenes, config, overrides=overrides,
+        s = pipeline.generate(out, objects, ids, split, scenes, config, overrides=overrides,
                               seed=seed, workers=workers, scheduler=scheduler, resume=resume,
                               bop_root=bop_root, scan=scan, progress=tick)
     msg = f"wrote {s.images} images in {s.scenes} scenes to {s.split_dir}"
@@ -94,9 +101,13 @@ def _generate(out: Path, objects: str, obj_ids: list[int] | None, split: str, sc
     typer.echo(msg)
 
 
-OutOpt = Annotated[Path, typer.Option("--out", help="Dataset folder (BOP layout).")]
-ObjectsOpt = Annotated[str, typer.Option("--objects", help="builtin, lmo, tless, ycbv, ... or a path.")]
-ObjIdsOpt = Annotated[list[int] | None, typer.Option("--obj-ids", help="Subset of object ids (repeat).")]
+DatasetOpt = Annotated[Path | None, typer.Option("--dataset", help="Dataset folder (BOP layout) to write "
+                                                  "(required).", show_default=False)]
+OldOutOpt = Annotated[Path | None, typer.Option("--out", hidden=True, help="Old name of --dataset.")]
+ObjectsOpt = Annotated[str, typer.Option("--objects", help="Object set: builtin, lmo, tless, ycbv, ... or a path.")]
+ObjIdsOpt = Annotated[list[str] | None, typer.Option("--obj-ids", metavar="IDS", help="Subset of object ids: 10,5 or repeated.")]
+SetsOpt = Annotated[list[str] | None, typer.Option("--set", metavar="KEY=VALUE", help="Config override KEY=VALUE (repeat), e.g. "
+                                                   "render.spp=16.")]
 ScenesOpt = Annotated[int, typer.Option("--scenes", min=1)]
 ConfigOpt = Annotated[Path | None, typer.Option("--config", help="configs/datagen/NAME.yaml")]
 SppOpt = Annotated[int | None, typer.Option("--spp", min=1, help="Samples per pixel.")]
@@ -109,27 +120,27 @@ ResumeOpt = Annotated[bool, typer.Option("--resume", help="Skip complete scenes,
 
 
 @app.command("render")
-def render(out: OutOpt, objects: ObjectsOpt = "builtin", obj_ids: ObjIdsOpt = None,
+def render(dataset: DatasetOpt = None, objects: ObjectsOpt = "builtin", obj_ids: ObjIdsOpt = None,
            split: Annotated[str, typer.Option("--split")] = "train_pbr", scenes: ScenesOpt = 1,
            images_per_scene: Annotated[int | None, typer.Option("--images-per-scene", min=1)] = None,
-           config: ConfigOpt = None, spp: SppOpt = None, width: WidthOpt = None, height: HeightOpt = None,
-           seed: SeedOpt = 0, workers: WorkersOpt = 1, scheduler: SchedulerOpt = None, resume: ResumeOpt = False,
-           bop_root: BopRootOpt = None) -> None:
+           config: ConfigOpt = None, sets: SetsOpt = None, spp: SppOpt = None, width: WidthOpt = None,
+           height: HeightOpt = None, seed: SeedOpt = 0, workers: WorkersOpt = 1, scheduler: SchedulerOpt = None,
+           resume: ResumeOpt = False, bop_root: BopRootOpt = None, old_out: OldOutOpt = None) -> None:
     """Render physically based RGB-D scenes with all labels into a BOP dataset."""
-    _generate(out, objects, obj_ids, split, scenes, images_per_scene, config, spp, width, height, seed, workers,
-              scheduler, resume, bop_root, scan=False)
+    _generate(dataset, old_out, objects, obj_ids, split, scenes, images_per_scene, config, sets, spp, width, height,
+              seed, workers, scheduler, resume, bop_root, scan=False)
 
 
 @app.command("scan")
-def scan(out: OutOpt, objects: ObjectsOpt = "builtin", obj_ids: ObjIdsOpt = None,
+def scan(dataset: DatasetOpt = None, objects: ObjectsOpt = "builtin", obj_ids: ObjIdsOpt = None,
          split: Annotated[str, typer.Option("--split")] = "test", scenes: ScenesOpt = 1,
          frames: Annotated[int | None, typer.Option("--frames", min=2, help="Frames per scan.")] = None,
-         config: ConfigOpt = None, spp: SppOpt = None, width: WidthOpt = None, height: HeightOpt = None,
-         seed: SeedOpt = 0, workers: WorkersOpt = 1, scheduler: SchedulerOpt = None, resume: ResumeOpt = False,
-         bop_root: BopRootOpt = None) -> None:
+         config: ConfigOpt = None, sets: SetsOpt = None, spp: SppOpt = None, width: WidthOpt = None,
+         height: HeightOpt = None, seed: SeedOpt = 0, workers: WorkersOpt = 1, scheduler: SchedulerOpt = None,
+         resume: ResumeOpt = False, bop_root: BopRootOpt = None, old_out: OldOutOpt = None) -> None:
     """Robot-arm scan sequences (Franka Panda, camera on the flange) with scene_robot.json."""
-    _generate(out, objects, obj_ids, split, scenes, frames, config, spp, width, height, seed, workers,
-              scheduler, resume, bop_root, scan=True)
+    _generate(dataset, old_out, objects, obj_ids, split, scenes, frames, config, sets, spp, width, height, seed,
+              workers, scheduler, resume, bop_root, scan=True)
 
 
 @app.command("augment")
@@ -139,6 +150,7 @@ def augment(
     out_split: Annotated[str | None, typer.Option("--out-split", help="Default: SPLIT_aug.")] = None,
     config: Annotated[Path, typer.Option("--config", help="configs/augment/NAME.yaml")] = Path(
         "configs/augment/default.yaml"),
+    sets: Annotated[list[str] | None, typer.Option("--set", metavar="KEY=VALUE", help="Config override KEY=VALUE (repeat).")] = None,
     seed: SeedOpt = 0,
 ) -> None:
     """Offline photometric augmentation of a split into a new split (labels linked)."""
@@ -147,7 +159,7 @@ def augment(
     with progress(name="scenes") as prog:
         task = prog.add_task("scenes", total=None)
         try:
-            n = augment_split(dataset, split, out_split or f"{split}_aug", config, seed,
+            n = augment_split(dataset, split, out_split or f"{split}_aug", config, seed, overrides=parse_sets(sets),
                               progress=lambda done, total: prog.update(task, completed=done, total=total))
         except ValueError as e:  # the augmentation config names its file and field
             if isinstance(e, bop.FormatError):

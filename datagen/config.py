@@ -137,6 +137,17 @@ class DatagenConfig(StrictConfig):
 
 
 def load_config(path: str | Path | None, **overrides: object) -> DatagenConfig:
-    """Read and validate a datagen YAML config (None = defaults), then apply dotted
-    overrides such as ``{"render.spp": 16}``. Errors: ConfigError naming the file and field."""
+    """Read and validate a datagen YAML config.
+
+    Args:
+        path: the YAML file; None for the defaults.
+        **overrides: dotted overrides applied to the file's values before validation, such as
+            ``{"render.spp": 16}``; None values are skipped.
+
+    Returns:
+        The validated config.
+
+    Raises:
+        ConfigError: (a ValueError) in one line naming the file and the field.
+    """
     return load_yaml(DatagenConfig, path, **overrides)

@@ -229,12 +229,12 @@ def setup_scene(job: SceneJob) -> Scene:
                         cfg.images_per_scene)
     robot = None
     if job.scan:
-        from .scan import plan_scan, robot_scene
+        from .scan import robot_scene, scan_from_config
 
         spec = shift_scene(spec, np.array([*cfg.scan.table_centre, 0.0]))
         target = np.mean([inst.t for inst in spec.instances], axis=0)
-        scan = plan_scan(np.random.default_rng([job.seed, job.scene_id, 2]), cfg.scan, target,
-                         cfg.images_per_scene)
+        scan = scan_from_config(np.random.default_rng([job.seed, job.scene_id, 2]), cfg.scan, target,
+                                cfg.images_per_scene)
         spec.cameras = scan.cameras
         robot = robot_scene(scan)
     slot[2] = None  # a failed build leaves no usable scene

@@ -24,7 +24,15 @@ _VARIANT: str | None = None
 
 
 def select_variant(requested: str = "auto") -> str:
-    """Set (once per process) and return the Mitsuba variant."""
+    """Set (once per process) and return the Mitsuba variant.
+
+    Args:
+        requested: a Mitsuba variant name, or ``auto`` (see the module docstring); ignored
+            once a variant has been set.
+
+    Returns:
+        The variant in use.
+    """
     global _VARIANT
     import mitsuba as mi
 
@@ -53,7 +61,14 @@ def set_threads(n: int) -> None:
 
 
 def write_mitsuba_ply(path: Path, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None = None) -> None:
-    """Binary PLY for Mitsuba: float positions, optional float vertex colours in [0, 1]."""
+    """Write a binary little-endian PLY for Mitsuba (float32 positions and colours).
+
+    Args:
+        path: the PLY file.
+        vertices: (n, 3) positions, mm.
+        faces: (m, 3) vertex indices of the triangles.
+        colors: optional (n, 3) vertex colours in [0, 1].
+    """
     v = np.asarray(vertices, "<f4")
     head = ["ply", "format binary_little_endian 1.0", f"element vertex {len(v)}",
             "property float x", "property float y", "property float z"]
@@ -90,9 +105,16 @@ def srgb8(linear: np.ndarray) -> np.ndarray:
 class MitsubaRenderer:
     """Path tracer of one scene at a time, reused across scenes and images of a worker.
 
-    width, height: px; K: (3, 3) with fx = fy; models: obj_id -> (vertices (n, 3) mm,
-    faces (m, 3), vertex colours (n, 3) in [0, 1] or None); face_normals: flat shading
-    (CAD parts) instead of smooth vertex normals.
+    Args:
+        width: image width, px.
+        height: image height, px.
+        K: (3, 3) intrinsic matrix, px, with fx = fy.
+        spp: samples per pixel.
+        max_depth: the longest light path.
+        variant: Mitsuba variant (:func:`select_variant`).
+        face_normals: flat shading (CAD parts) instead of smooth vertex normals, for models
+            without vertex colours.
+        rr_depth: path depth from which Russian roulette starts.
     """
 
     def __init__(self, width: int, height: int, K: np.ndarray, spp: int, max_depth: int = 6,
@@ -107,7 +129,18 @@ class MitsubaRenderer:
         self._params = None
 
     def model_file(self, obj_id: int, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None) -> Path:
-        """Mitsuba-ready PLY of a model, written once per worker."""
+        """Mitsuba-ready PLY of a model, written once per worker.
+
+        Args:
+            obj_id: object id (the cache key: later calls reuse the file and ignore the
+                arrays).
+            vertices: (n, 3) vertices, mm.
+            faces: (m, 3) triangles.
+            colors: (n, 3) vertex colours in [0, 1], or None.
+
+        Returns:
+            The PLY file (in the renderer's temporary folder).
+        """
         if obj_id not in self._model_files:
             p = Path(self._dir.name) / f"obj_{obj_id:06d}.ply"
             write_mitsuba_ply(p, vertices, faces, colors)
@@ -126,7 +159,17 @@ class MitsubaRenderer:
 
     def build(self, spec: SceneSpec, models: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray | None]],
               floor_size: float, wall_height: float, walls: bool) -> None:
-        """Build the Mitsuba scene of ``spec`` (objects, distractors, room, lights)."""
+        """Build the Mitsuba scene of ``spec`` (objects, distractors, room, lights), replacing
+        the previous one.
+
+        Args:
+            spec: the sampled scene.
+            models: ``{obj_id: (vertices (n, 3) mm, faces (m, 3), vertex colours (n, 3) in
+                [0, 1] or None)}`` for every object of ``spec.instances``.
+            floor_size: side of the square floor, mm.
+            wall_height: height of the walls, mm.
+            walls: add the four walls.
+        """
         import mitsuba as mi
 
         d: dict = {"type": "scene",
@@ -175,7 +218,16 @@ class MitsubaRenderer:
         self._params = mi.traverse(self._scene)
 
     def render(self, R_w2c: np.ndarray, t_w2c: np.ndarray, seed: int) -> np.ndarray:
-        """(H, W, 3) uint8 sRGB image from the camera (R_w2c, t_w2c mm)."""
+        """Render the built scene (:meth:`build`) from one camera.
+
+        Args:
+            R_w2c: (3, 3) world-to-camera rotation.
+            t_w2c: (3,) world-to-camera translation, mm.
+            seed: sampler seed (its low 31 bits are used).
+
+        Returns:
+            (H, W, 3) uint8 sRGB image.
+        """
         import mitsuba as mi
 
         T_wc = np.linalg.inv(_pose(R_w2c, t_w2c)) @ np.diag([-1.0, -1.0, 1.0, 1.0])
@@ -186,8 +238,18 @@ class MitsubaRenderer:
 
 
 def room_quads(floor_size: float, wall_height: float, walls: bool) -> list[tuple[str, float, np.ndarray]]:
-    """The room as unit quads [-1, 1]^2 (z = 0, normal +z) mapped to the world:
-    (name, texture aspect, to_world 4x4). The floor is z = 0, walls face inwards."""
+    """The room as unit quads [-1, 1]^2 (z = 0, normal +z) mapped to the world.
+
+    The floor is z = 0, centred on the origin; the walls stand on its edges and face inwards.
+
+    Args:
+        floor_size: side of the square floor, mm.
+        wall_height: height of the walls, mm.
+        walls: add the four walls.
+
+    Returns:
+        ``(name, texture aspect, to_world (4, 4))`` per quad: ``floor``, then ``wall0..3``.
+    """
     h = floor_size / 2
     out = [("floor", 1.0, np.diag([h, h, 1.0, 1.0]))]
     if walls:

@@ -40,8 +40,8 @@ class Scan:
     T_flange_cam: np.ndarray
 
 
-def plan_scan(rng: np.random.Generator, cfg: ScanConfig, target: np.ndarray, n_frames: int, tries: int = 40,
-              max_joint_step: float = 1.2) -> Scan:
+def scan_from_config(rng: np.random.Generator, cfg: ScanConfig, target: np.ndarray, n_frames: int,
+                     tries: int = 40, max_joint_step: float = 1.2) -> Scan:
     """The scan of ``cfg`` looking at ``target``: ``robot.scan.plan_scan`` with the
     config's hand-eye, viewpoint ranges and IK restarts (sweep direction at random).
 

@@ -12,8 +12,19 @@ import numpy as np
 
 def value_noise(rng: np.random.Generator, size: int, octaves: int = 5, base: int = 4,
                 persistence: float = 0.55) -> np.ndarray:
-    """(size, size) fractal value noise in [0, 1]: random grids of 4, 8, 16, ... cells
-    upsampled bicubically and summed with weights persistence^k."""
+    """Fractal value noise: random grids of base * 2^k cells (k < octaves, at most ``size``
+    cells) upsampled bicubically and summed with weights persistence^k.
+
+    Args:
+        rng: the source of randomness.
+        size: side of the output, px.
+        octaves: the most grids summed.
+        base: cells per side of the coarsest grid.
+        persistence: weight ratio of consecutive octaves.
+
+    Returns:
+        (size, size) float32, min-max normalized to [0, 1].
+    """
     acc = np.zeros((size, size), np.float32)
     w_sum = 0.0
     for k in range(octaves):
@@ -43,7 +54,15 @@ def _blend(t: np.ndarray, c0: np.ndarray, c1: np.ndarray) -> np.ndarray:
 
 def texture(rng: np.random.Generator, size: int = 256) -> np.ndarray:
     """A random floor/wall texture: marble-like noise, wood-like stripes, tiles,
-    checker or plain noisy colour, with random palettes."""
+    checker or plain noisy colour, with random palettes.
+
+    Args:
+        rng: the source of randomness.
+        size: side of the texture, px.
+
+    Returns:
+        (size, size, 3) float32 linear RGB in [0, 1].
+    """
     kind = rng.integers(5)
     c = _palette(rng, 3)
     n = value_noise(rng, size)

@@ -44,7 +44,20 @@ class SceneWriter:
 
     def add(self, im_id: int, rgb: np.ndarray, labels: ImageLabels, poses: list[bop.GtPose], K: np.ndarray,
             R_w2c: np.ndarray, t_w2c: np.ndarray, depth_exr: bool, noisy: np.ndarray | None = None) -> None:
-        """Write the images of one view and remember its annotations."""
+        """Write the images of one view and remember its annotations.
+
+        Args:
+            im_id: image id.
+            rgb: (H, W, 3) uint8 RGB image.
+            labels: the view's depth, masks, GT info and primitives, per instance in the
+                order of ``poses``.
+            poses: the instances' GT poses (scene_gt order).
+            K: (3, 3) intrinsic matrix, px.
+            R_w2c: (3, 3) world-to-camera rotation.
+            t_w2c: (3,) world-to-camera translation, mm.
+            depth_exr: also write the depth as OpenEXR (``depth_exr/``).
+            noisy: optional (H, W) noisy depth, mm, written to ``depth_noisy/``.
+        """
         d = self.dir
         bop.write_rgb(d / "rgb" / f"{im_id:06d}.{self.rgb_ext}", rgb)
         bop.write_depth(bop.image_path(d, "depth", im_id), labels.depth, self.depth_scale)
@@ -73,7 +86,12 @@ class SceneWriter:
         self.cams[im_id] = bop.CameraInfo(K=K, depth_scale=self.depth_scale, R_w2c=R_w2c, t_w2c=t_w2c)
 
     def finish(self) -> Path:
-        """Write the scene JSON files and move the folder to its final name."""
+        """Write the scene JSON files and move the folder to its final name (replacing an
+        existing scene folder).
+
+        Returns:
+            The final scene folder.
+        """
         bop.write_scene_gt(self.dir / "scene_gt.json", self.gt)
         bop.write_scene_camera(self.dir / "scene_camera.json", self.cams)
         bop.write_scene_gt_info(self.dir / "scene_gt_info.json", self.info)

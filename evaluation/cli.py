@@ -22,7 +22,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from prima6d_common.cli import run
+from prima6d_common.cli import parse_obj_ids, run
 from prima6d_common.progress import progress
 from prima6d_common.tmpfiles import clean_stale
 
@@ -190,8 +190,8 @@ def check(results: Annotated[Path, typer.Option("--results", help="BOP19 results
 @app.command("symmetries")
 def symmetries_cmd(
     models_dir: Annotated[Path, typer.Argument(help="BOP models folder (obj_OBJID.ply, models_info.json).")],
-    obj_ids: Annotated[list[str] | None, typer.Option("--obj-ids", help="Object ids, repeated or comma-separated "
-                                                      "(default: all).")] = None,
+    obj_ids: Annotated[list[str] | None, typer.Option("--obj-ids", metavar="IDS", help="Object ids: 10,5 or "
+                                                      "repeated (default: all).")] = None,
     tol: Annotated[float, typer.Option("--tol", help="Tolerance (mm): max. surface distance of an accepted "
                                        "transform (CAD models).")] = 0.5,
     scan: Annotated[bool, typer.Option("--scan", help="Scanned (noisy) models: accept when the --scan-quantile "
@@ -213,13 +213,7 @@ def symmetries_cmd(
     from . import symmetries as sym
     from .bop.atomic import write_text
 
-    ids: list[int] = []
-    for item in obj_ids or []:
-        for s in item.split(","):
-            if s.strip():
-                if not (s.strip().isascii() and s.strip().isdigit()):
-                    raise UserError(f"--obj-ids: '{s.strip()}' is not an object id")
-                ids.append(int(s))
+    ids = parse_obj_ids(obj_ids) or []
     if not tol > 0 or not scan_tol >= 0 or not 0 < scan_quantile <= 1:
         raise UserError("--tol must be > 0, --scan-tol >= 0 and --scan-quantile in (0, 1]")
     selected = sym.select_models(models_dir, ids)

@@ -7,29 +7,25 @@ from typing import Annotated
 
 import typer
 
-from evaluation.geometry.primitive import SIGMA_O
-from prima6d_common.cli import run
+from evaluation.geometry.primitive import SIGMA_ICP, SIGMA_O
+from prima6d_common.cli import parse_obj_ids, parse_sets, renamed, run
 from prima6d_common.config import ConfigError
 from prima6d_common.progress import progress
+
+from .config import DETECTIONS
 
 app = typer.Typer(help="PrimA6D++ pose network: training and inference.",
                   no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
 
-DataOpt = Annotated[Path, typer.Option("--data", help="BOP dataset folder.")]
+DatasetOpt = Annotated[Path | None, typer.Option("--dataset", help="BOP dataset folder (required).",
+                                                  show_default=False)]
+OldDataOpt = Annotated[Path | None, typer.Option("--data", hidden=True, help="Old name of --dataset.")]
+RunOpt = Annotated[Path | None, typer.Option("--run", help="Run folder (weights, checkpoints, logs) (required).",
+                                             show_default=False)]
+ObjIdsOpt = Annotated[list[str] | None, typer.Option("--obj-ids", metavar="IDS", help="Object ids: 10,5 or repeated "
+                                                     "(default: all).")]
+OldObjectsOpt = Annotated[str | None, typer.Option("--objects", hidden=True, help="Old name of --obj-ids.")]
 DeviceOpt = Annotated[str, typer.Option("--device", help="auto (CUDA when present, else CPU), cpu, cuda:0, ...")]
-
-
-def parse_ids(text: str | None) -> list[int] | None:
-    """``"1,10"`` -> [1, 10]; None or ``"all"`` -> None."""
-    if text is None or text.strip() == "all":
-        return None
-    try:
-        ids = [int(v) for v in text.replace(" ", "").split(",") if v]
-    except ValueError:
-        raise typer.BadParameter(f"expected comma-separated object ids, got {text!r}") from None
-    if not ids or min(ids) < 1:
-        raise typer.BadParameter(f"object ids must be >= 1, got {text!r}")
-    return ids
 
 
 @app.callback()
@@ -49,17 +45,22 @@ def info() -> None:
 
 @app.command("train")
 def train(
-    data: DataOpt,
-    out: Annotated[Path, typer.Option("--out", help="Run folder (weights, checkpoints, logs).")],
-    objects: Annotated[str, typer.Option("--objects", help="Object ids, comma-separated, or all.")] = "all",
+    dataset: DatasetOpt = None,
+    run_dir: RunOpt = None,
+    obj_ids: ObjIdsOpt = None,
     split: Annotated[str, typer.Option("--split")] = "train_pbr",
     config: Annotated[Path | None, typer.Option("--config", help="configs/model/NAME.yaml "
                                                 "(default: the paper's settings).")] = None,
+    sets: Annotated[list[str] | None, typer.Option("--set", metavar="KEY=VALUE", help="Config override KEY=VALUE (repeat), e.g. "
+                                                   "train.batch_size=16.")] = None,
     epochs: Annotated[int | None, typer.Option("--epochs", min=1, help="Override train.epochs.")] = None,
     segnet: Annotated[bool | None, typer.Option("--segnet/--no-segnet", help="Train the segmentation "
                                                 "network (default: seg.enabled of the config).")] = None,
     resume: Annotated[bool, typer.Option("--resume", help="Continue from the last finished epoch.")] = False,
     device: DeviceOpt = "auto",
+    old_data: OldDataOpt = None,
+    old_out: Annotated[Path | None, typer.Option("--out", hidden=True, help="Old name of --run.")] = None,
+    old_objects: OldObjectsOpt = None,
 ) -> None:
     """Train one pose network per object (and the segmentation network). Under torchrun,
     every process takes a share of each batch (DistributedDataParallel)."""
@@ -71,8 +72,11 @@ def train(
     from .config import load_config
     from .data import object_diameters
 
-    cfg = load_config(config, **{"train.epochs": epochs})
-    ids = parse_ids(objects) or sorted(object_diameters(data))
+    data = renamed(dataset, old_data, "--dataset", "--data", required=True)
+    out = renamed(run_dir, old_out, "--run", "--out", required=True)
+    ids = parse_obj_ids(renamed(obj_ids, old_objects, "--obj-ids", "--objects"))
+    cfg = load_config(config, **{**parse_sets(sets), **({"train.epochs": epochs} if epochs else {})})
+    ids = ids or sorted(object_diameters(data))
     rank0 = int(os.environ.get("RANK", "0")) == 0
     with progress(TextColumn("[bold]{task.fields[name]}"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("{task.description}"), TimeRemainingColumn(), disable=not rank0,
@@ -95,22 +99,26 @@ def train(
 
 @app.command("predict")
 def predict(
-    data: DataOpt,
-    weights: Annotated[Path, typer.Option("--weights", help="Run folder of `model train`.")],
-    out: Annotated[Path, typer.Option("--out", help="Results CSV (BOP19: METHOD_DATASET-SPLIT.csv); the "
-                                      "uncertainty sidecar goes beside it.")],
+    dataset: DatasetOpt = None,
+    run_dir: Annotated[Path | None, typer.Option("--run", help="Run folder of `model train` (required).",
+                                                 show_default=False)] = None,
+    out: Annotated[Path | None, typer.Option("--out", show_default=False, help="Results CSV (BOP19: METHOD_DATASET-SPLIT.csv); the "
+                                      "uncertainty sidecar goes beside it (required).")] = None,
     split: Annotated[str, typer.Option("--split")] = "test",
-    detections: Annotated[str, typer.Option("--detections", help="segnet or gt (the visible masks of the "
-                                            "ground truth).")] = "segnet",
+    detections: Annotated[str, typer.Option("--detections", help="segnet (the run's segmentation network) or gt "
+                                            "(the visible masks of the ground truth).")] = DETECTIONS,
     sigma_o: Annotated[float | None, typer.Option("--sigma-o", min=0.0, help="An axis is valid when sigma < this "
                                                   f"(default: the threshold calibrated at training, else {SIGMA_O}).")
                        ] = None,
     icp: Annotated[bool, typer.Option("--icp", help="Refine with point-to-plane ICP on depth.")] = False,
     sigma_icp: Annotated[float, typer.Option("--sigma-icp", min=0.0, help="ICP only when "
-                                             "||sigma_valid|| < this.")] = 0.4,
-    objects: Annotated[str, typer.Option("--objects", help="Object ids, comma-separated, or all "
-                                         "(those of the run).")] = "all",
+                                             "||sigma_valid|| < this.")] = SIGMA_ICP,
+    obj_ids: Annotated[list[str] | None, typer.Option("--obj-ids", metavar="IDS", help="Object ids: 10,5 or repeated "
+                                                      "(default: those of the run).")] = None,
     device: DeviceOpt = "auto",
+    old_data: OldDataOpt = None,
+    old_weights: Annotated[Path | None, typer.Option("--weights", hidden=True, help="Old name of --run.")] = None,
+    old_objects: OldObjectsOpt = None,
 ) -> None:
     """Estimate poses with per-axis uncertainty: detections, crops, primitives, keypoints,
     Algorithm 1, PnP (and ICP)."""
@@ -120,12 +128,17 @@ def predict(
 
     from .predict import predict as run_predict
 
+    data = renamed(dataset, old_data, "--dataset", "--data", required=True)
+    weights = renamed(run_dir, old_weights, "--run", "--weights", required=True)
+    if out is None:
+        raise typer.BadParameter("missing (a required option)", param_hint="--out")
+    ids = parse_obj_ids(renamed(obj_ids, old_objects, "--obj-ids", "--objects"))
     if detections not in ("segnet", "gt"):
-        raise typer.BadParameter("--detections must be segnet or gt")
+        raise typer.BadParameter("segnet or gt", param_hint="--detections")
     with progress(TextColumn("[bold]images"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   name="images") as prog:
         task = prog.add_task("", total=None)
-        s = run_predict(data, split, weights, out, detections, sigma_o, icp, sigma_icp, device, parse_ids(objects),
+        s = run_predict(data, split, weights, out, detections, sigma_o, icp, sigma_icp, device, ids,
                         progress=lambda d, t: prog.update(task, completed=d, total=t))
     used = ", ".join(f"{o}: {v:.3g}" for o, v in s["sigma_o"].items())
     typer.echo(f"{s['estimates']} estimates from {s['detections']} detections in {s['images']} images"

@@ -15,6 +15,10 @@ from pydantic import Field
 from datagen.config import MaterialConfig, Range
 from prima6d_common.config import ConfigError, StrictConfig, load_yaml
 
+#: Default source of the 2D detections of ``model predict`` (library and CLI alike): the run's
+#: segmentation network, since test images have no ground truth.
+DETECTIONS = "segnet"
+
 __all__ = ["ConfigError", "DataConfig", "ModelConfig", "NetConfig", "OnlineConfig", "SegConfig", "TrainConfig",
            "load_config"]
 

@@ -68,6 +68,10 @@ def normalize(rgb: Tensor) -> Tensor:
         float32 (or the input float dtype) ``(rgb01 - mean) / std`` per channel with the
         ImageNet mean (0.485, 0.456, 0.406) and std (0.229, 0.224, 0.225): roughly
         ``[-2.1, 2.6]``, black -> ``(-2.12, -2.04, -1.80)``.
+
+    Raises:
+        ValueError: the shape is not ``(..., 3, H, W)``, or float values exceed 2.
+        TypeError: the dtype is neither ``uint8`` nor floating point.
     """
     if rgb.ndim < 3 or rgb.shape[-3] != 3:
         raise ValueError(f"normalize expects (..., 3, H, W) RGB, got shape {tuple(rgb.shape)}")
@@ -353,8 +357,19 @@ class PrimitiveNet(nn.Module):
         return self._features(x)[0]
 
     def decode(self, code: Tensor, feats: list[Tensor] | None = None) -> Tensor:
-        """code ``(B, code_dim)`` (and, with skips, the encoder maps) -> primitives
-        ``(B, 3, 3, 64, 64)`` in [0, 1]."""
+        """Decode codes to primitive images.
+
+        Args:
+            code: ``(B, code_dim)`` codes.
+            feats: the encoder maps (:class:`ResNetEncoder` output); required with
+                ``skips``, ignored without.
+
+        Returns:
+            Primitives ``(B, 3 axes, 3 RGB, 64, 64)`` in [0, 1].
+
+        Raises:
+            ValueError: the net has skips and ``feats`` is None.
+        """
         if self.skips and feats is None:
             raise ValueError("a PrimitiveNet with skips decodes from the encoder maps too")
         y = self.from_code(code).view(-1, self.c0, 4, 4)
@@ -488,13 +503,26 @@ class PrimA6D(nn.Module):
     @classmethod
     def from_config(cls, net: dict) -> PrimA6D:
         """The network of a ``net`` config section (``model.config.NetConfig`` as a dict,
-        as stored in ``run.json`` and ``model.pt``); absent keys take their defaults."""
+        as stored in ``run.json`` and ``model.pt``).
+
+        ``width`` and ``code_dim`` are required (KeyError); ``detach_primitives`` and
+        ``skips`` default to False; the other constructor arguments keep their defaults.
+        """
         return cls(width=net["width"], code_dim=net["code_dim"], detach_primitives=net.get("detach_primitives", False),
                    skips=net.get("skips", False))
 
     def forward(self, crops: Tensor, keypoint_input: Tensor | None = None) -> dict[str, Tensor]:
-        """``keypoint_input``: optional (B, 3, 3, 64, 64) primitives fed to the keypoint net
-        instead of the predicted ones (teacher forcing during training)."""
+        """Predict primitives, keypoints and their uncertainty.
+
+        Args:
+            crops: ``(B, 3, 64, 64)`` normalized crops (:func:`normalize`).
+            keypoint_input: optional ``(B, 3, 3, 64, 64)`` primitives fed to the keypoint net
+                instead of the predicted ones (teacher forcing during training).
+
+        Returns:
+            ``{"primitives", "code", "keypoints", "log_sigma"}`` (shapes in the class
+            docstring).
+        """
         primitives, code = self.primitive_net(crops)
         if keypoint_input is not None:
             kp_in = keypoint_input

@@ -47,9 +47,10 @@ from evaluation.bop import (
     write_results,
     write_uncertainty,
 )
-from evaluation.geometry.primitive import SIGMA_O, select_keypoints, solve_pnp
+from evaluation.geometry.primitive import SIGMA_ICP, SIGMA_O, select_keypoints, solve_pnp
 from prima6d_common.tmpfiles import clean_stale
 
+from .config import DETECTIONS
 from .crop import crop_box, crop_image, to_image
 from .icp import IcpResult, ModelSurface, align_centroids, backproject, icp
 from .nets import PrimA6D, SegNet, normalize
@@ -306,8 +307,8 @@ def _targets(dataset: Path, split: str) -> dict[tuple[int, int], dict[int, int]]
     return out
 
 
-def predict(dataset: str | Path, split: str, run: str | Path, out: str | Path, detections: str = "gt",
-            sigma_o: float | None = None, use_icp: bool = False, sigma_icp: float = 0.4, device: str = "auto",
+def predict(dataset: str | Path, split: str, run: str | Path, out: str | Path, detections: str = DETECTIONS,
+            sigma_o: float | None = None, use_icp: bool = False, sigma_icp: float = SIGMA_ICP, device: str = "auto",
             obj_ids: list[int] | None = None, scene_ids: list[int] | None = None,
             progress: Callable[[int, int], None] | None = None) -> dict[str, float]:
     """Estimate the poses in a split and write ``out`` (BOP CSV) and its uncertainty sidecar.
@@ -320,8 +321,9 @@ def predict(dataset: str | Path, split: str, run: str | Path, out: str | Path, d
         split: the split.
         run: the run folder of ``model train``.
         out: the results file to write.
-        detections: ``gt`` (boxes and masks from the ground truth) or ``segnet`` (the
-            run's segmentation network).
+        detections: ``segnet`` (the run's segmentation network; the default, as in
+            ``model predict``, since test images have no ground truth) or ``gt`` (boxes and
+            masks from the ground truth's visible masks, to score the pose alone).
         sigma_o: validity threshold of an axis; None for each object's calibrated
             threshold (stored with its weights), else SIGMA_O (0.4).
         use_icp: refine with ICP on the depth images.

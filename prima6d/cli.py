@@ -9,9 +9,8 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-import yaml
 
-from prima6d_common.cli import run
+from prima6d_common.cli import parse_sets, run
 
 from .config import ConfigError, load_config
 from .demo import StageError
@@ -25,24 +24,13 @@ def _root() -> None:
     """See the subcommands."""
 
 
-def parse_sets(items: list[str]) -> dict[str, object]:
-    """``KEY=VALUE`` pairs (dotted keys, YAML values) -> config overrides."""
-    out: dict[str, object] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise typer.BadParameter(f"{item!r}: expected KEY=VALUE, e.g. model.epochs=2", param_hint="--set")
-        out[key.strip()] = yaml.safe_load(value)
-    return out
-
-
 @app.command("demo")
 def demo(
     config: Annotated[Path | None, typer.Option("--config", help="configs/demo/NAME.yaml")] = Path(
         "configs/demo/default.yaml"),
     out: Annotated[Path, typer.Option("--out", help="Output folder: data, weights, results, scores, plots.")] = Path(
         "out/demo"),
-    sets: Annotated[list[str] | None, typer.Option("--set", help="Config override KEY=VALUE (repeat), e.g. "
+    sets: Annotated[list[str] | None, typer.Option("--set", metavar="KEY=VALUE", help="Config override KEY=VALUE (repeat), e.g. "
                                                    "model.epochs=2.")] = None,
     only: Annotated[str | None, typer.Option("--only", help="Comma-separated stage names to run (default all): "
                                              "render, scan, train, predict-*, refine-*, evaluate-*, "

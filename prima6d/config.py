@@ -12,7 +12,7 @@ from typing import Literal
 
 from pydantic import Field
 
-from evaluation.geometry.primitive import SIGMA_O
+from evaluation.geometry.primitive import SIGMA_ICP, SIGMA_O
 from prima6d_common.config import ConfigError, StrictConfig, load_yaml
 
 __all__ = ["ConfigError", "DemoConfig", "load_config"]
@@ -46,7 +46,7 @@ class Model(StrictConfig):
     # Algorithm 1: an axis is valid when sigma < sigma_o; null = the threshold calibrated at
     # training and stored with the weights (train.calibrate), else the paper's 0.4
     sigma_o: float | None = Field(SIGMA_O, ge=0)
-    sigma_icp: float = Field(0.4, ge=0)  # ICP only when ||sigma_valid|| < sigma_icp
+    sigma_icp: float = Field(SIGMA_ICP, ge=0)  # ICP only when ||sigma_valid|| < sigma_icp
 
 
 class Evaluate(StrictConfig):
@@ -71,6 +71,17 @@ class DemoConfig(StrictConfig):
 
 
 def load_config(path: str | Path | None, **overrides: object) -> DemoConfig:
-    """Read and validate a demo YAML config (None = defaults), then apply dotted overrides
-    such as ``{"model.epochs": 2}``. Errors: ConfigError."""
+    """Read and validate a demo YAML config.
+
+    Args:
+        path: the YAML file; None for the defaults.
+        **overrides: dotted overrides applied to the file's values before validation, such as
+            ``{"model.epochs": 2}``; None values are skipped.
+
+    Returns:
+        The validated config.
+
+    Raises:
+        ConfigError: (a ValueError) in one line naming the file and the field.
+    """
     return load_yaml(DemoConfig, path, **overrides)

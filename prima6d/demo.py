@@ -89,18 +89,18 @@ def plan(cfg: DemoConfig, out: Path) -> list[Stage]:
     ipc = ["--images-per-scene", str(tr.images_per_scene)] if tr.images_per_scene else []
     stages = [
         Stage("render", "training images (datagen render)",
-              (console_script("datagen"), "render", "--objects", "builtin", *ids, "--out", str(data), "--split",
+              (console_script("datagen"), "render", "--objects", "builtin", *ids, "--dataset", str(data), "--split",
                "train_pbr", "--scenes", str(tr.scenes), *ipc, "--config", str(tr.datagen), *size,
                "--seed", str(tr.seed), "--resume"),
               (data / "train_pbr",)),
         Stage("scan", "robot scan sequences (datagen scan)",
-              (console_script("datagen"), "scan", "--objects", "builtin", *ids, "--out", str(data), "--split", "test",
+              (console_script("datagen"), "scan", "--objects", "builtin", *ids, "--dataset", str(data), "--split", "test",
                "--scenes", str(sc.scenes), "--frames", str(sc.frames), "--config", str(sc.datagen), *size,
                "--seed", str(sc.seed), "--resume"),
               (data / "test", bop.targets_path(data, "test"))),
         Stage("train", "pose networks (model train)",
-              (console_script("model"), "train", "--data", str(data), "--split", "train_pbr", "--out", str(run),
-               "--objects", ",".join(map(str, cfg.objects)), "--config", str(m.config),
+              (console_script("model"), "train", "--dataset", str(data), "--split", "train_pbr", "--run", str(run),
+               "--obj-ids", ",".join(map(str, cfg.objects)), "--config", str(m.config),
                *(["--epochs", str(m.epochs)] if m.epochs else []),
                "--segnet" if m.detections == "segnet" else "--no-segnet", "--resume"),
               (run / "run.json",)),
@@ -109,7 +109,7 @@ def plan(cfg: DemoConfig, out: Path) -> list[Stage]:
     for single, refined, _, _ in CHAINS:
         stages.append(Stage(
             f"refine-{refined}", f"graph optimization of {single} (slam refine)",
-            (console_script("slam"), "refine", "--data", str(data), "--split", "test", "--results",
+            (console_script("slam"), "refine", "--dataset", str(data), "--split", "test", "--results",
              str(result_path(out, single)), "--out", str(result_path(out, refined)), "--config", str(cfg.slam)),
             (result_path(out, refined),)))
     stages += [evaluate_stage(cfg, out, method) for method, _, _ in ROWS]
@@ -133,7 +133,7 @@ def predict_stage(cfg: DemoConfig, out: Path, method: str, sigma_o: float | None
     so = "calibrated" if sigma_o is None else f"{sigma_o:g}"
     return Stage(
         f"predict-{method}", f"single view, {'RGB + ICP on depth' if icp else 'RGB'}, sigma_o {so} (model predict)",
-        (console_script("model"), "predict", "--data", str(out / DATASET), "--split", "test", "--weights", str(out / "run"),
+        (console_script("model"), "predict", "--dataset", str(out / DATASET), "--split", "test", "--run", str(out / "run"),
          "--out", str(result_path(out, method)), "--detections", m.detections,
          *([] if sigma_o is None else ["--sigma-o", f"{sigma_o:g}"]),
          *(["--icp", "--sigma-icp", f"{m.sigma_icp:g}"] if icp else [])),

@@ -15,13 +15,120 @@ from .errors import UserError
 #: BudgetError are UserErrors; a missing dataset is a FileNotFoundError).
 USER_ERRORS: tuple[type[BaseException], ...] = (UserError, KeyError, FileNotFoundError, FileExistsError)
 
+_PROG = "prima6d"  # the running tool's name, for its messages (set by run)
+
 
 def run(app: Callable[..., object], prog: str, extra: tuple[type[BaseException], ...] = ()) -> None:
     """Run a Typer/Click app; a user error (USER_ERRORS or ``extra``) prints
     ``prog: error: MESSAGE`` and exits 2."""
+    global _PROG
+    _PROG = prog
     try:
         app(prog_name=prog, standalone_mode=True)
     except USER_ERRORS + extra as e:
         msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
         print(f"{prog}: error: {msg}", file=sys.stderr)
         sys.exit(2)
+
+
+# --------------------------------------------------------------------------- one vocabulary
+# Every command spells the same thing the same way: --dataset (a BOP dataset folder), --out
+# (an output folder or file), --run (a run folder of weights), --obj-ids 10,5 (repeated or
+# comma list), --objects builtin|lmo|tless|PATH (an object set), --n-objects N (a count),
+# --set KEY=VALUE (a config override). Old spellings are hidden options that still work for
+# one release (0.1.x) and print one deprecation line.
+
+#: The release after which the old spellings are removed.
+REMOVED_IN = "0.2"
+
+
+
+
+def renamed(new_value: object, old_value: object, new: str, old: str, *, required: bool = False) -> object:
+    """The value of an option given under its new name ``new`` or its deprecated name ``old``.
+
+    Args:
+        new_value: the value of ``new`` (None when not given).
+        old_value: the value of the hidden ``old`` option (None when not given).
+        new: the option's name, e.g. ``--dataset``.
+        old: its deprecated name, e.g. ``--data``.
+        required: a missing value is a usage error (exit 2) naming ``new``.
+
+    Returns:
+        ``old_value`` when the old spelling was used (after one deprecation line on
+        stderr), else ``new_value``.
+
+    Raises:
+        typer.BadParameter: both spellings were given, or neither while ``required``.
+    """
+    import typer
+
+    if old_value is not None and old_value != []:
+        if new_value is not None and new_value != []:
+            raise typer.BadParameter(f"given as both {new} and {old}; {old} is the old name of {new}",
+                                     param_hint=new)
+        print(f"{_PROG}: warning: {old} is deprecated and will be removed in {REMOVED_IN}; use {new}",
+              file=sys.stderr)
+        return old_value
+    if required and (new_value is None or new_value == []):
+        raise typer.BadParameter("missing (a required option)", param_hint=new)
+    return new_value
+
+
+def parse_obj_ids(items: list[str] | str | None, option: str = "--obj-ids") -> list[int] | None:
+    """Object ids of ``--obj-ids``: repeated, comma-separated, or both.
+
+    Args:
+        items: the option's values, e.g. ``["10,5"]``, ``["10", "5"]`` or ``"10,5"``;
+            None, empty or ``all`` for every object.
+        option: the option's name in error messages.
+
+    Returns:
+        The ids in the order given, duplicates dropped; None for every object.
+
+    Raises:
+        typer.BadParameter: an item is not a positive integer.
+    """
+    import typer
+
+    if items is None:
+        return None
+    parts = [p.strip() for item in ([items] if isinstance(items, str) else items) for p in item.split(",")]
+    parts = [p for p in parts if p]
+    if not parts or parts == ["all"]:
+        return None
+    ids: list[int] = []
+    for p in parts:
+        if not (p.isascii() and p.isdigit()) or int(p) < 1:
+            raise typer.BadParameter(f"{p!r} is not an object id (expected ids >= 1, e.g. 10,5)", param_hint=option)
+        if int(p) not in ids:
+            ids.append(int(p))
+    return ids
+
+
+def parse_sets(items: list[str] | None) -> dict[str, object]:
+    """Config overrides of ``--set KEY=VALUE`` (repeatable).
+
+    Args:
+        items: ``KEY=VALUE`` strings: dotted keys of the command's config, YAML values
+            (``train.epochs=3``, ``render.spp=16``, ``objects=[10,5]``).
+
+    Returns:
+        ``{dotted key: value}``, for the configs' ``load_config(path, **overrides)``.
+
+    Raises:
+        typer.BadParameter: an item without ``=`` or with an empty key, or an invalid YAML value.
+    """
+    import typer
+    import yaml
+
+    out: dict[str, object] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise typer.BadParameter(f"{item!r}: expected KEY=VALUE, e.g. train.epochs=2", param_hint="--set")
+        try:
+            out[key.strip()] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise typer.BadParameter(f"{item!r}: the value is not valid YAML", param_hint="--set") from None
+    return out

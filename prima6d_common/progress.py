@@ -42,8 +42,15 @@ class _Task:
 
 
 class LogProgress:
-    """Plain-line progress (see the module doc). ``name`` labels tasks that have no
-    ``name`` field; ``clock`` is injectable for tests."""
+    """Plain-line progress (see the module docstring).
+
+    Args:
+        name: label of the tasks that have no ``name`` field.
+        stream: where the lines go; None for ``sys.stdout`` at the time of each line.
+        interval_s: the longest time between two lines of a running task, s.
+        step: fraction of the total between two lines.
+        clock: time source in s (injectable for tests).
+    """
 
     def __init__(self, name: str = "progress", stream: IO[str] | None = None,
                  interval_s: float = LOG_INTERVAL_S, step: float = LOG_STEP,
@@ -61,8 +68,18 @@ class LogProgress:
                     self._line(t)
 
     def add_task(self, description: str = "", total: float | None = None, **fields: Any) -> int:
-        """A new task; returns its id. ``fields['name']``, else the progress' name, labels it;
-        the description (rich shows it in a column) follows the counts."""
+        """Add a task (rich's ``add_task``).
+
+        Args:
+            description: shown after the counts when ``fields`` has a ``name``; dropped
+                otherwise (rich shows it in a column).
+            total: the count at completion; None when unknown (no percentages, eta or
+                per-step lines).
+            **fields: rich task fields; ``name``, else the progress' name, labels the task.
+
+        Returns:
+            The task id.
+        """
         now = self.clock()
         label = str(fields.get("name") or self.name)
         tid = len(self.tasks)
@@ -71,10 +88,22 @@ class LogProgress:
         return tid
 
     def advance(self, task_id: int, advance: float = 1) -> None:
+        """Add ``advance`` to the completed count of task ``task_id`` (see :meth:`update`)."""
         self.update(task_id, advance=advance)
 
     def update(self, task_id: int, *, total: float | None = None, completed: float | None = None,
                advance: float | None = None, description: str | None = None, **fields: Any) -> None:
+        """Update a task (rich's ``update``) and print a line when it completes, crosses
+        another ``step`` of its total, or has printed nothing for ``interval_s``.
+
+        Args:
+            task_id: the id from :meth:`add_task`.
+            total: new total, or None to keep it.
+            completed: new completed count, or None to keep it.
+            advance: amount added to the completed count, or None.
+            description: new description, or None to keep it.
+            **fields: task fields to update.
+        """
         t = self.tasks[task_id]
         if total is not None:
             t.total = total
@@ -117,8 +146,18 @@ class LogProgress:
 
 
 def progress(*columns: Any, name: str = "progress", disable: bool = False, **kwargs: Any) -> Any:
-    """A rich ``Progress(*columns, **kwargs)`` when stdout is a terminal, else a
-    :class:`LogProgress` labelled ``name`` (silent when ``disable``)."""
+    """A progress display suited to stdout.
+
+    Args:
+        *columns: rich columns (rich only).
+        name: label of a :class:`LogProgress`'s tasks.
+        disable: show nothing (a disabled rich ``Progress``).
+        **kwargs: further rich ``Progress`` arguments (rich only).
+
+    Returns:
+        A rich ``Progress(*columns, **kwargs)`` when stdout is a terminal or ``disable``,
+        else a :class:`LogProgress` labelled ``name``.
+    """
     from rich.console import Console
     from rich.progress import Progress
 

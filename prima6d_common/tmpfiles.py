@@ -17,7 +17,15 @@ _TMP = re.compile(r"^\..+\.tmp(\d+)(\.[^.]+)?$")
 
 
 def tmp_name(name: str, suffix: str = "") -> str:
-    """The temporary name of ``name`` for this process: ``.NAME.tmpPID[SUFFIX]``."""
+    """The temporary name of ``name`` for this process.
+
+    Args:
+        name: the final file or folder name.
+        suffix: appended after the PID, e.g. ``.png`` (with its dot).
+
+    Returns:
+        ``.NAME.tmpPID[SUFFIX]`` (a name, not a path).
+    """
     return f".{name}.tmp{os.getpid()}{suffix}"
 
 
@@ -41,8 +49,15 @@ def pid_alive(pid: int) -> bool:
 
 
 def clean_stale(folder: str | Path, recursive: bool = False) -> list[Path]:
-    """Remove the temporaries of dead processes in ``folder`` (and below, when
-    ``recursive``); returns what was removed. A missing folder is no error."""
+    """Remove the temporaries of dead processes in ``folder``.
+
+    Args:
+        folder: the folder to clean; a missing folder is no error.
+        recursive: also clean the subfolders (not those inside removed temporaries).
+
+    Returns:
+        The removed files and folders.
+    """
     folder = Path(folder)
     if not folder.is_dir():
         return []

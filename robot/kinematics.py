@@ -5,8 +5,8 @@ Used by ``datagen`` to generate robot scan sequences (a camera on the flange, th
 This module imports only numpy, scipy and ``evaluation.geometry``, so that both packages
 can use it without importing each other.
 
-Model
------
+Model:
+
 Franka's published parameters in the *modified* (Craig) Denavit-Hartenberg
 convention. Row ``i`` of :data:`PANDA_DH` gives ``(a_i, d_i, alpha_i)`` and the frame of
 joint ``i`` is obtained from the previous one by::
@@ -17,8 +17,8 @@ with ``theta_i = q_i`` for the seven joints and ``theta = 0`` for the flange (ro
 Frame ``i`` (``i = 1..7``) has its z axis on the axis of joint ``i`` and its origin on
 that axis; frame 8 is the flange. Lengths are converted from Franka's metres to mm.
 
-Conventions
------------
+Conventions:
+
 - ``q``: joint angles in rad, shape ``(7,)`` or batched ``(..., 7)``.
 - Poses: homogeneous ``(4, 4)`` matrices, translation in mm, mapping the child frame to
   the parent frame (``T_base_flange @ x_flange = x_base``).
@@ -117,7 +117,15 @@ def _rot_log(R: np.ndarray) -> np.ndarray:
 
 
 def within_limits(q: np.ndarray, tol: float = 0.0) -> np.ndarray | bool:
-    """Whether joint angles (..., 7) rad lie inside [Q_MIN - tol, Q_MAX + tol]; shape (...)."""
+    """Whether joint angles lie inside [Q_MIN - tol, Q_MAX + tol].
+
+    Args:
+        q: joint angles (rad), (7,) or (..., 7).
+        tol: margin added to both limits, rad.
+
+    Returns:
+        A bool for a single (7,) ``q``, else a (...) bool array.
+    """
     q = _as_q(q)
     ok = np.all((q >= Q_MIN - tol) & (q <= Q_MAX + tol), axis=-1)
     return bool(ok) if np.ndim(ok) == 0 else ok
@@ -220,6 +228,9 @@ def body_jacobian(q: np.ndarray | Sequence[float]) -> np.ndarray:
     geometric Jacobian uses the flange origin as reference point, the conversion is the
     adjoint of the pure rotation: ``J_b = blockdiag(R^T, R^T) @ J``.
 
+    Args:
+        q: joint angles (rad), (7,) or (..., 7).
+
     Returns:
         (..., 6, 7): rows ``[omega (rad/rad); v (mm/rad)]`` in the flange frame.
     """
@@ -231,7 +242,11 @@ def body_jacobian(q: np.ndarray | Sequence[float]) -> np.ndarray:
 def adjoint(T: np.ndarray) -> np.ndarray:
     """Adjoint of a pose in gtsam's ``[omega; v]`` ordering: ``[[R, 0], [t^ R, R]]``.
 
-    Maps a body twist of frame b to frame a for ``T = T_a_b`` (t in mm). Shape (..., 6, 6).
+    Args:
+        T: (..., 4, 4) pose ``T_a_b``, t in mm.
+
+    Returns:
+        (..., 6, 6) matrices mapping a body twist of frame b to frame a.
     """
     T = np.asarray(T, dtype=float)
     R, t = T[..., :3, :3], T[..., :3, 3]
@@ -271,6 +286,10 @@ def flange_pose_covariance(
     Returns:
         (6, 6) covariance; units rad^2, rad*mm, mm^2. Symmetric PSD (rank <= 6, lower
         at singular configurations).
+
+    Raises:
+        ValueError: ``q`` is not (7,), or ``joint_sigma_rad`` has a bad shape or a negative
+            value.
     """
     Jb = body_jacobian(_as_q(q).reshape(N_JOINTS))
     S = Jb @ _joint_cov(joint_sigma_rad) @ Jb.T
@@ -283,8 +302,19 @@ def camera_pose_covariance(
     """Covariance of ``T_base_cam = fk(q) @ T_flange_cam`` in the camera (body) frame.
 
     A flange body perturbation ``xi_f`` moves the camera by ``Ad(T_flange_cam^-1) xi_f``,
-    so ``Sigma_cam = Ad Sigma_flange Ad^T``. Same ordering and units as
-    :func:`flange_pose_covariance` ([rotation rad; translation mm]). Shape (6, 6).
+    so ``Sigma_cam = Ad Sigma_flange Ad^T``.
+
+    Args:
+        q: joint angles (rad), (7,).
+        T_flange_cam: (4, 4) hand-eye transform (camera to flange), mm.
+        joint_sigma_rad: joint standard deviation(s) in rad, float or (7,).
+
+    Returns:
+        (6, 6) covariance, same ordering and units as :func:`flange_pose_covariance`
+        ([rotation rad; translation mm]).
+
+    Raises:
+        ValueError: as :func:`flange_pose_covariance`.
     """
     Ad = adjoint(inv_T(np.asarray(T_flange_cam, dtype=float)))
     S = Ad @ flange_pose_covariance(q, joint_sigma_rad) @ Ad.T
@@ -293,7 +323,16 @@ def camera_pose_covariance(
 
 # --------------------------------------------------------------------------- inverse kinematics
 def pose_error(T_target: np.ndarray, T: np.ndarray) -> tuple[float, float]:
-    """Position error (mm) and rotation angle error (rad) between two (4, 4) poses."""
+    """Position and rotation errors between two poses.
+
+    Args:
+        T_target: (4, 4) target pose, mm.
+        T: (4, 4) pose, mm.
+
+    Returns:
+        ``(pos_err, rot_err)``: distance of the translations, mm, and angle of the relative
+        rotation, rad in [0, pi].
+    """
     T_target = np.asarray(T_target, dtype=float)
     T = np.asarray(T, dtype=float)
     pos = float(np.linalg.norm(T_target[:3, 3] - T[:3, 3]))
@@ -396,6 +435,9 @@ def ik(
     Returns:
         ``(q (7,) rad, converged, pos_err_mm, rot_err_rad)``: the best solution found
         (lowest weighted error) when no seed converges.
+
+    Raises:
+        ValueError: ``T_target`` is not (4, 4), or ``q0`` / ``seeds`` do not have 7 joints.
     """
     T_target = np.asarray(T_target, dtype=float)
     if T_target.shape != (4, 4):
@@ -467,6 +509,10 @@ def smooth_trajectory(
 
     Returns:
         (n_frames, 7) joint angles, rad.
+
+    Raises:
+        ValueError: ``q_waypoints`` is not (K, 7) with K >= 1 or leaves the joint limits,
+            ``n_frames`` < K, or ``method`` / ``timing`` is unknown.
     """
     qw = np.asarray(q_waypoints, dtype=float)
     if qw.ndim != 2 or qw.shape[1] != N_JOINTS or len(qw) == 0:

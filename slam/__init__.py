@@ -2,7 +2,7 @@
 
 Modules (the Panda kinematics live in ``robot.kinematics``): ``config`` (YAML config),
 ``forms`` (factor form per object from its symmetries), ``association`` (landmarks of
-detections), ``graph`` (factors, iSAM2 and batch solvers), ``solve`` (one sequence in
+measurements), ``graph`` (factors, iSAM2 and batch solvers), ``solve`` (one sequence in
 memory), ``refine`` (dataset and results files), ``simulate`` (simulated scans),
 ``metrics`` (symmetry-aware errors, jitter), ``cli`` (the ``slam`` command).
 """

@@ -1,13 +1,13 @@
-"""Data association: which landmark each detection belongs to.
+"""Data association: which landmark each measurement belongs to.
 
 Runs over the frames in order, before and independently of the solver, so iSAM2 and
-batch LM solve the same graph. A detection is mapped to the world with its frame's
+batch LM solve the same graph. A measurement is mapped to the world with its frame's
 measured camera pose; its centre (the form's model centre) is compared with the
 running mean centre of every landmark of the same object id. Within one frame the
-detections and landmarks of an object id are matched by the Hungarian method on these
-distances, gated at ``gate * diameter`` mm; a detection left unmatched starts a new
+measurements and landmarks of an object id are matched by the Hungarian method on these
+distances, gated at ``gate * diameter`` mm; a measurement left unmatched starts a new
 landmark unless it lies within the gate of a landmark already matched in this frame
-(a duplicate detection, dropped). Symmetric estimates are canonicalized here: ``snap``
+(a duplicate measurement, dropped). Symmetric estimates are canonicalized here: ``snap``
 forms are replaced by the symmetric equivalent closest to the landmark's first pose,
 and for ``axis`` forms with ``flip`` the side of the axis point is chosen to agree
 with the landmark's mean axis.
@@ -34,10 +34,10 @@ class Landmark:
         index: landmark index in the sequence.
         obj_id: object id.
         form: the object's factor form.
-        centre_sum: (3,) sum of the world centres of its detections, mm.
-        axis_sum: (3,) sum of the (sign-corrected) world axes of its detections.
-        R_ref: (3, 3) world rotation (model to world) of its first detection.
-        t_ref: (3,) world translation of its first detection, mm.
+        centre_sum: (3,) sum of the world centres of its measurements, mm.
+        axis_sum: (3,) sum of the (sign-corrected) world axes of its measurements.
+        R_ref: (3, 3) world rotation (model to world) of its first measurement.
+        t_ref: (3,) world translation of its first measurement, mm.
         frames: frame indices of its observations.
     """
 
@@ -69,7 +69,7 @@ class Landmark:
 
 @dataclass(frozen=True)
 class Observation:
-    """A detection assigned to a landmark.
+    """A measurement assigned to a landmark.
 
     Attributes:
         frame: index of the frame in the sequence.
@@ -77,8 +77,8 @@ class Observation:
         R: (3, 3) the (canonicalized) model-to-camera rotation.
         t: (3,) model-to-camera translation, mm.
         sign: +1 or -1, the side of the axis point (axis form).
-        sigma_norm: ||sigma_valid|| of the detection (the factor covariance scale).
-        score: detection score.
+        sigma_norm: ||sigma_valid|| of the measurement (the factor covariance scale).
+        score: measurement score.
         row: index in the results file (-1 if none).
         new: this observation created the landmark.
     """
@@ -132,31 +132,31 @@ def _add(lm: Landmark, frame: int, det: PoseMeasurement, T_wc: np.ndarray, new: 
                        score=det.score, row=det.row, new=new)
 
 
-def associate(landmarks: list[Landmark], frame: int, T_wc: np.ndarray, detections: list[PoseMeasurement],
+def associate(landmarks: list[Landmark], frame: int, T_wc: np.ndarray, measurements: list[PoseMeasurement],
               forms: dict[int, ObjectForm], gate: float) -> tuple[list[Observation], int]:
-    """Assign one frame's detections to landmarks (appending new ones to ``landmarks``).
+    """Assign one frame's measurements to landmarks (appending new ones to ``landmarks``).
 
     Args:
         landmarks: the landmarks so far (modified in place).
         frame: index of the frame in the sequence.
         T_wc: (4, 4) measured camera-to-world pose, mm.
-        detections: the frame's detections (all object ids).
+        measurements: the frame's measurements (all object ids).
         forms: object id -> factor form.
         gate: gating distance as a fraction of the object's diameter.
 
     Returns:
-        (observations in detection order, number of dropped duplicates).
+        (observations in measurement order, number of dropped duplicates).
     """
     out: list[tuple[int, Observation]] = []
     dropped = 0
     by_obj: dict[int, list[int]] = {}
-    for i, d in enumerate(detections):
+    for i, d in enumerate(measurements):
         by_obj.setdefault(d.obj_id, []).append(i)
     for obj_id, idx in by_obj.items():
         form = forms[obj_id]
         g = gate * form.diameter
         cands = [lm for lm in landmarks if lm.obj_id == obj_id]
-        centres = np.array([T_wc[:3, :3] @ (detections[i].R @ form.centre + detections[i].t) + T_wc[:3, 3]
+        centres = np.array([T_wc[:3, :3] @ (measurements[i].R @ form.centre + measurements[i].t) + T_wc[:3, 3]
                             for i in idx])
         matched: dict[int, Landmark] = {}
         if cands:
@@ -168,7 +168,7 @@ def associate(landmarks: list[Landmark], frame: int, T_wc: np.ndarray, detection
                     matched[r] = cands[c]
         used = list(matched.values())
         for r, i in enumerate(idx):
-            det = detections[i]
+            det = measurements[i]
             if r in matched:
                 out.append((i, _add(matched[r], frame, det, T_wc, new=False)))
                 continue

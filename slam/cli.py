@@ -1,9 +1,9 @@
 """``slam``: object-SLAM refinement of single-view poses (PrimA6D++ Sec. III-C).
 
-    slam refine --data DIR --split test --results single.csv [--uncertainty FILE] --out refined.csv
+    slam refine --dataset DIR --split test --results single.csv [--uncertainty FILE] --out refined.csv
                 [--mode isam2|batch] [--robust none|huber|cauchy] [--camera-noise fk[:DEG]|fixed[:DEG,MM]]
-                [--config configs/slam/default.yaml]
-    slam simulate --out DIR [--data SCAN_DATASET] [--scenes N --objects N --frames F] [noise options]
+                [--config configs/slam/default.yaml] [--set KEY=VALUE ...]
+    slam simulate --out DIR [--dataset SCAN_DATASET] [--scenes N --n-objects N --frames F] [noise options]
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-from prima6d_common.cli import run
+from prima6d_common.cli import parse_sets, renamed, run
 from prima6d_common.progress import progress
 
 from .config import ConfigError
@@ -58,10 +58,13 @@ def parse_camera_noise(spec: str) -> dict[str, object]:
 
 @app.command("refine")
 def refine(
-    data: Annotated[Path, typer.Option("--data", help="BOP dataset folder (scan scenes).")],
-    results: Annotated[Path, typer.Option("--results", help="Single-view results (BOP CSV or JSON).")],
-    out: Annotated[Path, typer.Option("--out", help="Refined results, METHOD_DATASET-SPLIT.csv; also writes "
-                                      "X.world.json and X.jitter.json beside it.")],
+    dataset: Annotated[Path | None, typer.Option("--dataset", show_default=False,
+                                                 help="BOP dataset folder (scan scenes; required).")] = None,
+    results: Annotated[Path | None, typer.Option("--results", show_default=False, help="Single-view results "
+                                                 "(BOP CSV or JSON; required).")] = None,
+    out: Annotated[Path | None, typer.Option("--out", show_default=False, help="Refined results, "
+                                             "METHOD_DATASET-SPLIT.csv; also writes X.world.json and "
+                                             "X.jitter.json beside it (required).")] = None,
     split: Annotated[str, typer.Option("--split")] = "test",
     uncertainty: Annotated[Path | None, typer.Option("--uncertainty", help="Uncertainty sidecar (default: "
                                                      "RESULTS stem + .uncertainty.json when it exists).")] = None,
@@ -70,7 +73,10 @@ def refine(
     camera_noise: Annotated[str | None, typer.Option("--camera-noise", help="fk[:JOINT_SIGMA_DEG] or "
                                                      "fixed[:ROT_SIGMA_DEG,TRANS_SIGMA_MM].")] = None,
     config: Annotated[Path | None, typer.Option("--config", help="configs/slam/NAME.yaml")] = None,
+    sets: Annotated[list[str] | None, typer.Option("--set", metavar="KEY=VALUE", help="Config override "
+                                                   "(repeat), e.g. association.gate=0.3.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar and no table.")] = False,
+    old_data: Annotated[Path | None, typer.Option("--data", hidden=True, help="Old name of --dataset.")] = None,
 ) -> None:
     """Refine single-view object poses over robot scan sequences with a factor graph."""
     from rich.console import Console
@@ -79,11 +85,16 @@ def refine(
     from .config import load_config
     from .refine import refine_dataset
 
+    data = renamed(dataset, old_data, "--dataset", "--data", required=True)
+    for value, name in ((results, "--results"), (out, "--out")):
+        if value is None:
+            raise typer.BadParameter("missing (a required option)", param_hint=name)
     if mode not in (None, "isam2", "batch"):
         raise typer.BadParameter(f"{mode!r}: expected isam2 or batch", param_hint="--mode")
     if robust not in (None, "none", "huber", "cauchy"):
         raise typer.BadParameter(f"{robust!r}: expected none, huber or cauchy", param_hint="--robust")
-    overrides: dict[str, object] = {"solver.mode": mode, "robust.kernel": robust}
+    overrides: dict[str, object] = {**parse_sets(sets), **{k: v for k, v in (("solver.mode", mode),
+                                                                             ("robust.kernel", robust)) if v}}
     if camera_noise is not None:
         overrides |= parse_camera_noise(camera_noise)
     cfg = load_config(config, **overrides)
@@ -130,11 +141,13 @@ def _print_jitter(con, rows: list[dict]) -> None:
 @app.command("simulate")
 def simulate(
     out: Annotated[Path, typer.Option("--out", help="Output dataset folder (JSON only) with the results CSV.")],
-    data: Annotated[Path | None, typer.Option("--data", help="Take the scenes' ground truth from this BOP "
-                                              "dataset (e.g. a datagen scan) instead of synthetic scenes.")] = None,
+    dataset: Annotated[Path | None, typer.Option("--dataset", help="Take the scenes' ground truth from this BOP "
+                                                 "dataset (e.g. a datagen scan) instead of synthetic scenes.")
+                       ] = None,
     split: Annotated[str, typer.Option("--split")] = "test",
     scenes: Annotated[int, typer.Option("--scenes", min=1, help="Synthetic scenes.")] = 1,
-    objects: Annotated[int, typer.Option("--objects", min=1, help="Object instances per synthetic scene.")] = 6,
+    n_objects: Annotated[int | None, typer.Option("--n-objects", min=1, show_default=False,
+                                                  help="Object instances per synthetic scene (default: 6).")] = None,
     frames: Annotated[int, typer.Option("--frames", min=2, help="Frames per synthetic scene.")] = 30,
     seed: Annotated[int, typer.Option("--seed")] = 0,
     rot_noise: Annotated[float, typer.Option("--rot-noise-deg", min=0)] = 3.0,
@@ -147,6 +160,9 @@ def simulate(
     miss_rate: Annotated[float, typer.Option("--miss-rate", min=0, max=1)] = 0.0,
     joint_noise: Annotated[float, typer.Option("--joint-noise-deg", min=0)] = 0.02,
     method: Annotated[str, typer.Option("--method", help="METHOD of the results file name.")] = "sim",
+    old_data: Annotated[Path | None, typer.Option("--data", hidden=True, help="Old name of --dataset.")] = None,
+    old_objects: Annotated[int | None, typer.Option("--objects", min=1, hidden=True,
+                                                    help="Old name of --n-objects.")] = None,
 ) -> None:
     """Simulated single-view results (and noisy joint readings) for `slam refine`."""
     import numpy as np
@@ -155,6 +171,8 @@ def simulate(
 
     from . import simulate as S
 
+    data = renamed(dataset, old_data, "--dataset", "--data")
+    objects = renamed(n_objects, old_objects, "--n-objects", "--objects") or 6
     if "_" in method or not method:
         raise typer.BadParameter(f"{method!r}: non-empty, without underscores", param_hint="--method")
     sim = S.SimConfig(rot_sigma_deg=rot_noise, trans_sigma_mm=trans_noise, outlier_rate=outlier_rate,
@@ -175,7 +193,7 @@ def simulate(
         sc = [S.synthetic_scene(np.random.default_rng([seed, s]), objects, frames, sim, infos=infos)
               for s in range(1, scenes + 1)]
         res = S.write_simulation(out, sc, infos, split=split, dataset="sim", method=method)
-    n = sum(len(f.detections) for s in sc for f in s.frames)
+    n = sum(len(f.measurements) for s in sc for f in s.frames)
     typer.echo(f"wrote {len(sc)} scenes to {out / split} and {n} simulated estimates to {res}")
 
 

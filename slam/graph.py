@@ -122,7 +122,7 @@ def object_sigmas(cfg: SlamConfig, sigma_norm: float) -> tuple[float, float]:
 
     Args:
         cfg: the configuration (``objects``: weight and base sigmas).
-        sigma_norm: ||sigma_valid|| of the detection (floored at 1e-6 so that no factor
+        sigma_norm: ||sigma_valid|| of the measurement (floored at 1e-6 so that no factor
             becomes a hard constraint).
 
     Returns:

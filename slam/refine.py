@@ -156,7 +156,7 @@ def load_frames(data: Path, split: str, results: Path, ests: list[bop.Estimate],
                                       sigma_norm=u.sigma_valid_norm if u else cfg.objects.default_sigma_norm,
                                       valid_axes=u.valid_axes if u else None, row=i))
                 t_img = e.time
-            frames.append(Frame(im_id=im, T_wc=T_wc, cov=cov, detections=tuple(dets), time=t_img))
+            frames.append(Frame(im_id=im, T_wc=T_wc, cov=cov, measurements=tuple(dets), time=t_img))
         by_scene[s] = frames
     return by_scene, sources
 

@@ -1,11 +1,11 @@
 """Simulated sequences for tests and benchmarks: controlled single-view noise,
-outliers, symmetric flips, missed detections and noisy joint readings.
+outliers, symmetric flips, missed measurements and noisy joint readings.
 
 A scene is either synthetic (a Panda scan over objects on a table, :func:`synthetic_scene`)
 or the ground truth of an existing scan (:func:`scene_from_dataset`). Detections are the
 true model-to-camera poses perturbed in the model (body) frame,
 ``R R(w), t + R v`` with ``[w; v] ~ N(0, s diag(sr^2 x3, st^2 x3))`` (the noise the
-object factors assume), s = ||sigma_valid|| drawn per detection; symmetric objects
+object factors assume), s = ||sigma_valid|| drawn per measurement; symmetric objects
 are reported as a random symmetric equivalent T S; an outlier is turned by
 ``outlier_deg`` about a random axis and shifted by ``outlier_mm``. Joint readings get
 N(0, joint_sigma) noise, so the camera poses from FK are off as a real robot's.
@@ -43,7 +43,7 @@ class SimConfig:
 
     rot_sigma_deg: float = 3.0  # per-axis rotation noise at s = 1
     trans_sigma_mm: float = 6.0  # per-axis translation noise at s = 1
-    sigma_norm: tuple[float, float] = (0.5, 1.5)  # range of s = ||sigma_valid|| per detection
+    sigma_norm: tuple[float, float] = (0.5, 1.5)  # range of s = ||sigma_valid|| per measurement
     outlier_rate: float = 0.0
     outlier_deg: float = 30.0
     outlier_mm: float = 0.0
@@ -63,11 +63,11 @@ class SimScene:
         T_flange_cam: (4, 4) hand-eye transform, mm (None without a robot).
         obj_ids: (n,) object id of each instance.
         T_wm: (n, 4, 4) true model-to-world poses, mm.
-        frames: the measured input (FK of the noisy joints, detections numbered by
+        frames: the measured input (FK of the noisy joints, measurements numbered by
             ``row`` 0, 1, ... over the sequence).
-        truth: truth[f][j], the index of the instance that detection j of frame f
+        truth: truth[f][j], the index of the instance that measurement j of frame f
             observes.
-        outlier: outlier[f][j], whether that detection is an outlier.
+        outlier: outlier[f][j], whether that measurement is an outlier.
         K: (3, 3) intrinsic matrix, px.
     """
 
@@ -166,7 +166,7 @@ def place_objects(rng: np.random.Generator, obj_ids: list[int], infos: dict[int,
     return np.array(out)
 
 
-# --------------------------------------------------------------------------- detections
+# --------------------------------------------------------------------------- measurements
 def random_symmetry(rng: np.random.Generator, info: bop.ModelInfo) -> np.ndarray:
     """A random symmetry transform of a model.
 
@@ -184,7 +184,7 @@ def random_symmetry(rng: np.random.Generator, info: bop.ModelInfo) -> np.ndarray
     return T
 
 
-def noisy_detection(rng: np.random.Generator, T_cm: np.ndarray, info: bop.ModelInfo, obj_id: int,
+def noisy_measurement(rng: np.random.Generator, T_cm: np.ndarray, info: bop.ModelInfo, obj_id: int,
                     sim: SimConfig, outlier: bool) -> PoseMeasurement:
     """A simulated single-view estimate of the true model-to-camera pose ``T_cm``."""
     s = float(rng.uniform(*sim.sigma_norm))
@@ -205,7 +205,7 @@ def noisy_detection(rng: np.random.Generator, T_cm: np.ndarray, info: bop.ModelI
                      valid_axes=valid, row=-1)
 
 
-def _detections(rng: np.random.Generator, T_wc_true: np.ndarray, T_wm: np.ndarray, obj_ids: np.ndarray,
+def _measurements(rng: np.random.Generator, T_wc_true: np.ndarray, T_wm: np.ndarray, obj_ids: np.ndarray,
                 infos: dict[int, bop.ModelInfo], sim: SimConfig
                 ) -> tuple[list[list[PoseMeasurement]], list[list[int]], list[list[bool]]]:
     dets, truth, outl = [], [], []
@@ -217,7 +217,7 @@ def _detections(rng: np.random.Generator, T_wc_true: np.ndarray, T_wm: np.ndarra
             if rng.uniform() < sim.miss_rate:
                 continue
             is_out = bool(rng.uniform() < sim.outlier_rate)
-            d.append(replace(noisy_detection(rng, T_cw @ T, infos[int(oid)], int(oid), sim, is_out), row=row))
+            d.append(replace(noisy_measurement(rng, T_cw @ T, infos[int(oid)], int(oid), sim, is_out), row=row))
             row += 1
             tr.append(j)
             ol.append(is_out)
@@ -229,7 +229,7 @@ def _detections(rng: np.random.Generator, T_wc_true: np.ndarray, T_wm: np.ndarra
 
 def _frames(T_wc_meas: np.ndarray, covs: list[np.ndarray], dets: list[list[PoseMeasurement]], im_ids: list[int]
             ) -> list[Frame]:
-    return [Frame(im_id=im, T_wc=T, cov=c, detections=tuple(d)) for im, T, c, d in zip(im_ids, T_wc_meas, covs, dets)]
+    return [Frame(im_id=im, T_wc=T, cov=c, measurements=tuple(d)) for im, T, c, d in zip(im_ids, T_wc_meas, covs, dets)]
 
 
 def synthetic_scene(rng: np.random.Generator, n_objects: int, n_frames: int, sim: SimConfig | None = None,
@@ -237,7 +237,7 @@ def synthetic_scene(rng: np.random.Generator, n_objects: int, n_frames: int, sim
                     obj_ids: list[int] | None = None, table_centre: tuple[float, float] = (550.0, 0.0)
                     ) -> SimScene:
     """A synthetic Panda scan over ``n_objects`` instances (ids cycling through ``infos``,
-    so more instances than ids repeat ids), with simulated detections.
+    so more instances than ids repeat ids), with simulated measurements.
 
     The camera covariance of each frame follows ``cfg.camera`` (FK propagation of the
     joint noise by default)."""
@@ -251,7 +251,7 @@ def synthetic_scene(rng: np.random.Generator, n_objects: int, n_frames: int, sim
     T_true = kin.camera_pose(q, T_fc)
     T_meas = kin.camera_pose(q_meas, T_fc)
     T_wm = place_objects(rng, ids, infos, centre)
-    dets, truth, outl = _detections(rng, T_true, T_wm, np.array(ids), infos, sim)
+    dets, truth, outl = _measurements(rng, T_true, T_wm, np.array(ids), infos, sim)
     covs = [camera_covariance(cfg, qq, T_fc) for qq in q_meas]
     return SimScene(joints_true=q, joints_meas=q_meas, T_wc_true=T_true, T_flange_cam=T_fc, obj_ids=np.array(ids),
                     T_wm=T_wm, frames=_frames(T_meas, covs, dets, list(range(n_frames))), truth=truth,
@@ -260,7 +260,7 @@ def synthetic_scene(rng: np.random.Generator, n_objects: int, n_frames: int, sim
 
 def scene_from_dataset(rng: np.random.Generator, scene: str | Path, infos: dict[int, bop.ModelInfo],
                        sim: SimConfig | None = None, cfg: SlamConfig | None = None) -> SimScene:
-    """Simulated detections from the ground truth of a scan (scene_gt.json, and the
+    """Simulated measurements from the ground truth of a scan (scene_gt.json, and the
     cameras of scene_robot.json or else scene_camera.json). Instances are the GT entries
     of the first image (a static scene lists them in the same order in every image)."""
     sim, cfg = sim or SimConfig(), cfg or SlamConfig()
@@ -299,14 +299,14 @@ def scene_from_dataset(rng: np.random.Generator, scene: str | Path, infos: dict[
             raise bop.FormatError(scene / "scene_gt.json", f"{ims[0]}.obj_id", f"object {g.obj_id} not in "
                                   "models_info.json")
     T_wm = np.array([T_true[0] @ make_T(g.R, g.t) for g in first])
-    dets, truth, outl = _detections(rng, T_true, T_wm, ids, infos, sim)
+    dets, truth, outl = _measurements(rng, T_true, T_wm, ids, infos, sim)
     return SimScene(joints_true=q, joints_meas=q_meas, T_wc_true=T_true, T_flange_cam=T_fc, obj_ids=ids, T_wm=T_wm,
                     frames=_frames(T_meas, covs, dets, ims), truth=truth, outlier=outl, K=cams[ims[0]].K)
 
 
 # --------------------------------------------------------------------------- files
 def _keypoints(det: PoseMeasurement, model_kp: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """(3, 14, 2) px: the primitive keypoints ``model_kp`` (3, 14, 3) mm at the detection's pose."""
+    """(3, 14, 2) px: the primitive keypoints ``model_kp`` (3, 14, 3) mm at the measurement's pose."""
     p = model_kp @ det.R.T + det.t
     uv = p @ K.T
     return uv[..., :2] / np.maximum(uv[..., 2:3], 1e-6)
@@ -353,7 +353,7 @@ def write_simulation(out: str | Path, scenes: list[SimScene], infos: dict[int, b
             gts[f.im_id] = [bop.GtPose(obj_id=int(o), R=T[:3, :3], t=T[:3, 3]) for o, T in zip(sc.obj_ids, T_cm)]
             targets += [bop.Target(s_idx, f.im_id, o, n) for o, n in counts]
             images.append((s_idx, f.im_id))
-            for d in f.detections:
+            for d in f.measurements:
                 ests.append(bop.Estimate(s_idx, f.im_id, d.obj_id, d.score, d.R, d.t, 0.01))
                 valid = np.asarray(d.valid_axes if d.valid_axes is not None else np.ones(3, bool))
                 sigma = np.where(valid, d.sigma_norm / math.sqrt(max(valid.sum(), 1)), 2 * SIGMA_O)
@@ -379,7 +379,7 @@ def write_simulation(out: str | Path, scenes: list[SimScene], infos: dict[int, b
 # --------------------------------------------------------------------------- ground truth
 def row_truth(scene: SimScene) -> dict[int, int]:
     """PoseMeasurement row -> index of the true instance it observes."""
-    return {d.row: j for f, tr in zip(scene.frames, scene.truth) for d, j in zip(f.detections, tr)}
+    return {d.row: j for f, tr in zip(scene.frames, scene.truth) for d, j in zip(f.measurements, tr)}
 
 
 def match_landmarks(scene: SimScene, observations: list[list]) -> dict[int, int]:

@@ -47,7 +47,7 @@ class LandmarkResult:
         t: (3,) model-to-world translation, mm.
         axis: (3,) world axis (R @ form.axis).
         frames: frame indices where it was observed.
-        score: sum of its detections' scores divided by the number of frames of the
+        score: sum of its measurements' scores divided by the number of frames of the
             sequence.
     """
 
@@ -74,7 +74,7 @@ class SequenceResult:
         mode: the solver, ``isam2`` or ``batch``.
         landmarks: the refined object instances.
         cameras: (F, 4, 4) refined camera-to-world poses, mm.
-        observations: per frame, the associated detections.
+        observations: per frame, the associated measurements.
         frame_times: (F,) refinement seconds per frame (iSAM2: association, factors and
             its update, the last frame also the final updates; batch: the total / F).
         update_times: iSAM2 only, (F,) seconds of each ``ISAM2.update`` (without the
@@ -82,8 +82,8 @@ class SequenceResult:
         solve_time: wall seconds of the whole refinement.
         online: iSAM2 only, landmark -> [(frame, R (3, 3), t (3,) mm)], its world pose
             right after that frame's update.
-        skipped: detections left out (score, no valid axis).
-        dropped: duplicate detections.
+        skipped: measurements left out (score, no valid axis).
+        dropped: duplicate measurements.
     """
 
     mode: str
@@ -99,11 +99,11 @@ class SequenceResult:
 
 
 def resolve_forms(infos: dict[int, ModelInfo], frames: list[Frame], cfg: SlamConfig) -> dict[int, ObjectForm]:
-    """Factor form per object id of the detections.
+    """Factor form per object id of the measurements.
 
     Args:
         infos: models_info per object id.
-        frames: the sequence (its detections' object ids and, optionally, valid axes).
+        frames: the sequence (its measurements' object ids and, optionally, valid axes).
         cfg: the configuration (``objects``: form choice and the uncertainty pattern).
 
     Returns:
@@ -113,9 +113,9 @@ def resolve_forms(infos: dict[int, ModelInfo], frames: list[Frame], cfg: SlamCon
         KeyError: an object id without models_info.
     """
     s = cfg.symmetry
-    valid_axes: dict[int, list[np.ndarray]] = {}  # obj_id -> valid axes of its detections that have them
+    valid_axes: dict[int, list[np.ndarray]] = {}  # obj_id -> valid axes of its measurements that have them
     for f in frames:
-        for d in f.detections:
+        for d in f.measurements:
             va = valid_axes.setdefault(d.obj_id, [])
             if d.valid_axes is not None:
                 va.append(d.valid_axes)
@@ -241,8 +241,8 @@ def refine_sequence(frames: list[Frame], forms: dict[int, ObjectForm], cfg: Slam
     t_total = time.perf_counter()
     for i, fr in enumerate(frames):
         dets = [d if np.isfinite(d.sigma_norm) else replace(d, sigma_norm=cfg.objects.default_sigma_norm)
-                for d in fr.detections if _keep(d, cfg)]
-        skipped += len(fr.detections) - len(dets)
+                for d in fr.measurements if _keep(d, cfg)]
+        skipped += len(fr.measurements) - len(dets)
         t0 = time.perf_counter()
         obs, n_dup = associate(landmarks, i, fr.T_wc, dets, forms, cfg.association.gate)
         g, v = G.frame_graph(i, fr.T_wc, fr.cov, obs, landmarks, cfg, frames[i - 1].T_wc if i else None)

@@ -1,6 +1,6 @@
-"""Inputs of the refinement: frames (camera poses from the robot) and their detections.
+"""Inputs of the refinement: frames (camera poses from the robot) and their pose measurements.
 
-Conventions: R (3, 3) and t (3,) mm of a detection map model to camera (BOP
+Conventions: R (3, 3) and t (3,) mm of a measurement map model to camera (BOP
 cam_R_m2c, cam_t_m2c); ``T_wc`` (4, 4) maps camera to world (the robot base);
 covariances are in gtsam's Pose3 tangent space of the body frame, ordered
 [rotation (rad); translation (mm)].
@@ -21,7 +21,7 @@ class PoseMeasurement:
         obj_id: object id.
         R: (3, 3) model-to-camera rotation.
         t: (3,) model-to-camera translation, mm.
-        score: detection score.
+        score: measurement score.
         sigma_norm: ||sigma_valid|| of PrimA6D++ (the factor covariance scale; inf = no
             valid axis).
         valid_axes: (3,) bool, or None.
@@ -45,14 +45,14 @@ class Frame:
         im_id: image id.
         T_wc: (4, 4) measured camera-to-world pose (robot FK or scene_camera.json), mm.
         cov: (6, 6) covariance of T_wc in the camera frame, [rot (rad); trans (mm)].
-        detections: the image's estimates.
+        measurements: the image's single-view pose estimates (6D).
         time: seconds spent on the single-view estimates of this image (-1 = unknown).
     """
 
     im_id: int
     T_wc: np.ndarray
     cov: np.ndarray
-    detections: tuple[PoseMeasurement, ...] = field(default_factory=tuple)
+    measurements: tuple[PoseMeasurement, ...] = field(default_factory=tuple)
     time: float = -1.0
 
 

@@ -49,9 +49,12 @@ DEFINED_ONCE = {
     "SIGMA_O": "evaluation/geometry/primitive.py",
     "hand_eye": "robot/scan.py",
     "plan_scan": "robot/scan.py",
+    "SIGMA_ICP": "evaluation/geometry/primitive.py",
+    "DETECTIONS": "model/config.py",
+    "parse_obj_ids": "prima6d_common/cli.py",
+    "parse_sets": "prima6d_common/cli.py",
+    "renamed": "prima6d_common/cli.py",
 }
-#: ``datagen.scan.plan_scan`` is the config adapter of ``robot.scan.plan_scan`` (it calls it).
-ADAPTERS = {("plan_scan", "datagen/scan.py")}
 
 
 def test_shared_helpers_and_constants_are_defined_once():
@@ -68,7 +71,7 @@ def test_shared_helpers_and_constants_are_defined_once():
                 else:
                     continue
                 for n in names:
-                    if n in found and (n, rel) not in ADAPTERS:
+                    if n in found:
                         found[n].append(rel)
     assert found == {n: [m] for n, m in DEFINED_ONCE.items()}
 

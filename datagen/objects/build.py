@@ -41,8 +41,18 @@ EVAL_CELL_MM = 1.0
 def write_builtin(out: str | Path, cell_mm: float = EVAL_CELL_MM) -> Path:
     """Generate the built-in set into ``out/models`` and ``out/models_eval``.
 
-    Each folder is written under a temporary name and renamed when complete; temporaries
-    of killed earlier runs are removed first.
+    Each folder is written under a temporary name and renamed when complete (replacing an
+    existing one); temporaries of killed earlier runs are removed first.
+
+    Args:
+        out: the output folder (created if needed).
+        cell_mm: resampling cell of ``models_eval``, mm.
+
+    Returns:
+        ``out``.
+
+    Raises:
+        BudgetError: a remeshing would exceed, or exceeded, the memory budget.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -86,6 +96,7 @@ def _export_eval(p: parts_module.Part, folder: Path, cell_mm: float) -> bop.Mode
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Command line entry point; returns the exit status (2 when a remeshing is over budget)."""
     ap = argparse.ArgumentParser(prog="python -m datagen.objects.build", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=None,
                     help=f"output folder (default: the shipped set, {builtin_root()})")

@@ -30,8 +30,13 @@ SEG = 72  # circle segments (a multiple of 24)
 class Part:
     """A built-in part: id, name, kind, its solid (mm, bbox-centred) and symmetries.
 
-    symmetries_discrete: (n, 4, 4) non-identity transforms (t in mm);
-    continuous_axes: axes (3,) of continuous rotational symmetry through the origin.
+    Attributes:
+        obj_id: object id, from 1.
+        name: short name (``hex_nut``).
+        description: one-line description.
+        solid: the solid, mm, centred on its bounding box.
+        symmetries_discrete: (n, 4, 4) non-identity symmetry transforms (t in mm).
+        continuous_axes: axes (3,) of continuous rotational symmetry through the origin.
     """
 
     obj_id: int
@@ -49,13 +54,21 @@ def _rot(axis: tuple[float, float, float], deg: float) -> np.ndarray:
 
 
 def cyclic(n: int, axis: tuple[float, float, float] = (0, 0, 1)) -> np.ndarray:
-    """The n-1 non-identity rotations of the cyclic group C_n about ``axis``."""
+    """The non-identity rotations of the cyclic group C_n.
+
+    Args:
+        n: the order of the group.
+        axis: (3,) rotation axis (any length).
+
+    Returns:
+        (n - 1, 4, 4) homogeneous transforms (rotations by k * 360 / n deg, k = 1..n-1).
+    """
     return np.array([_rot(axis, 360.0 * k / n) for k in range(1, n)]).reshape(-1, 4, 4)
 
 
 def dihedral(n: int) -> np.ndarray:
-    """The 2n-1 non-identity rotations of D_n: C_n about z and n half-turns about
-    horizontal axes at angles k*180/n from x."""
+    """The 2n-1 non-identity rotations of D_n, as (2n - 1, 4, 4) homogeneous transforms:
+    C_n about z and n half-turns about horizontal axes at angles k*180/n from x."""
     flips = [_rot((np.cos(np.pi * k / n), np.sin(np.pi * k / n), 0.0), 180.0) for k in range(n)]
     return np.concatenate([cyclic(n), np.array(flips)]).reshape(-1, 4, 4)
 
@@ -199,7 +212,12 @@ _RECIPES: list[tuple[str, str, Callable[[], Manifold], np.ndarray, tuple]] = [
 
 
 def builtin_parts() -> list[Part]:
-    """The built-in parts, ids 1..N, each centred on its bounding box."""
+    """The built-in parts, ids 1..N, each centred on its bounding box.
+
+    Raises:
+        RuntimeError: a recipe gives an invalid or empty solid, or its bounding-box centre
+            is off its symmetry axes.
+    """
     parts = []
     for i, (name, desc, make, disc, axes) in enumerate(_RECIPES, start=1):
         solid = make()
@@ -225,7 +243,7 @@ def _only_z(disc: np.ndarray) -> bool:
 
 
 def mesh_arrays(part: Part) -> tuple[np.ndarray, np.ndarray]:
-    """(vertices (n, 3) float64 mm, faces (m, 3) int) of a part's solid."""
+    """(vertices (n, 3) float64 mm, faces (m, 3) int64) of a part's solid."""
     m = part.solid.to_mesh64()
     return np.asarray(m.vert_properties, np.float64)[:, :3].copy(), np.asarray(m.tri_verts, np.int64).copy()
 

@@ -26,9 +26,15 @@ BOP_TARGET_PERC = 0.025
 
 def remesh_for_eval(vertices: np.ndarray, faces: np.ndarray, cell_mm: float = 1.0
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Uniformly resample a mesh (vertices (n, 3) mm, faces (m, 3)).
+    """Uniformly resample a mesh with the filters of the module docstring.
 
-    Returns (vertices (k, 3) mm, faces (l, 3), vertex normals (k, 3)).
+    Args:
+        vertices: (n, 3) vertices, mm.
+        faces: (m, 3) triangles.
+        cell_mm: resampling cell, mm (BOP: 0.25).
+
+    Returns:
+        Vertices (k, 3) mm, faces (l, 3) and vertex normals (k, 3).
     """
     ms = pymeshlab.MeshSet()
     ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(vertices, np.float64),
@@ -56,8 +62,16 @@ BYTES_PER_CELL = 96
 
 
 def grid_cells(vertices: np.ndarray, cell_mm: float) -> tuple[int, int, int]:
-    """The resampling grid's size (cells per axis) for ``vertices`` (n, 3) mm: the
-    bounding box in cells, plus a margin of 2 cells per side, as MeshLab pads it."""
+    """The resampling grid's size: the bounding box in cells, plus a margin of 2 cells per
+    side, as MeshLab pads it.
+
+    Args:
+        vertices: (n, 3) vertices, mm.
+        cell_mm: resampling cell, mm.
+
+    Returns:
+        Cells per axis (x, y, z).
+    """
     v = np.asarray(vertices, np.float64)
     size = v.max(axis=0) - v.min(axis=0)
     nx, ny, nz = (int(np.ceil(s / cell_mm)) + 4 for s in size)
@@ -65,8 +79,18 @@ def grid_cells(vertices: np.ndarray, cell_mm: float) -> tuple[int, int, int]:
 
 
 def check_remesh_budget(vertices: np.ndarray, cell_mm: float, name: str, limit_mb: int | None = None) -> None:
-    """Refuse (BudgetError, one line naming ``name``) a resampling whose grid needs more
-    memory than the limit of :mod:`prima6d_common.limits`."""
+    """Refuse a resampling whose grid needs more memory than the limit.
+
+    Args:
+        vertices: (n, 3) vertices, mm.
+        cell_mm: resampling cell, mm.
+        name: the mesh, for the message.
+        limit_mb: the limit, MB; None for that of :mod:`prima6d_common.limits`.
+
+    Raises:
+        BudgetError: one line naming ``name``: ``cell_mm`` is not a positive number, or the
+            estimated grid memory exceeds the limit.
+    """
     if not (np.isfinite(cell_mm) and cell_mm > 0):
         raise BudgetError(f"{name}: uniform resampling cell {cell_mm!r} mm must be a positive number")
     nx, ny, nz = grid_cells(vertices, cell_mm)
@@ -79,8 +103,22 @@ def remesh_for_eval_limited(vertices: np.ndarray, faces: np.ndarray, cell_mm: fl
                             name: str, limit_mb: int | None = None
                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`remesh_for_eval` under a memory budget: the grid estimate first, then the
-    work in a child process limited to ``limit_mb`` MB. Raises BudgetError (one line
-    naming ``name``) instead of growing without bound."""
+    work in a child process limited to ``limit_mb`` MB.
+
+    Args:
+        vertices: (n, 3) vertices, mm.
+        faces: (m, 3) triangles.
+        cell_mm: resampling cell, mm.
+        name: the mesh, for the messages.
+        limit_mb: the limit, MB; None for that of :mod:`prima6d_common.limits`.
+
+    Returns:
+        As :func:`remesh_for_eval`.
+
+    Raises:
+        BudgetError: one line naming ``name``, instead of growing without bound: the
+            estimate is over the limit, or the child ran out of memory, died or failed.
+    """
     check_remesh_budget(vertices, cell_mm, name, limit_mb)
     return run_limited(remesh_for_eval, vertices, faces, cell_mm, what=f"{name}: uniform resampling",
                        limit_mb=limit_mb)

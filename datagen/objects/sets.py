@@ -37,10 +37,22 @@ class ObjectSet:
 
     @property
     def obj_ids(self) -> list[int]:
+        """The object ids, sorted."""
         return sorted(self.infos)
 
     def model_path(self, obj_id: int, eval_models: bool = False) -> Path:
-        """PLY of ``obj_id``; eval models when asked and available. Unknown ids raise KeyError."""
+        """The PLY of an object.
+
+        Args:
+            obj_id: object id.
+            eval_models: the ``models_eval`` PLY when the set has one (else ``models``).
+
+        Returns:
+            The PLY path.
+
+        Raises:
+            KeyError: ``obj_id`` is not in the set.
+        """
         if obj_id not in self.infos:
             raise KeyError(f"object set '{self.name}': unknown object id {obj_id} "
                            f"(ids: {', '.join(map(str, self.obj_ids))})")
@@ -48,7 +60,17 @@ class ObjectSet:
         return bop.model_path(d, obj_id)
 
     def select(self, obj_ids: list[int] | None) -> list[int]:
-        """Validate a user's ``--obj-ids`` (None = all)."""
+        """Validate a user's ``--obj-ids``.
+
+        Args:
+            obj_ids: object ids; None or empty for all.
+
+        Returns:
+            The ids (all of the set's, sorted, for None or empty).
+
+        Raises:
+            KeyError: an id is not in the set.
+        """
         if not obj_ids:
             return self.obj_ids
         unknown = [i for i in obj_ids if i not in self.infos]
@@ -59,9 +81,18 @@ class ObjectSet:
 
 
 def resolve(spec: str, bop_root: str | Path | None = None) -> ObjectSet:
-    """Resolve an object-set name or path (see module doc).
+    """Resolve an object-set name or path (see the module docstring).
 
-    Raises DatasetNotFoundError with a one-line message when it cannot be found.
+    Args:
+        spec: ``builtin``, a name of :data:`BOP_SETS`, or a path.
+        bop_root: the BOP root for named sets; None for ``$BOP_DATASETS``.
+
+    Returns:
+        The object set.
+
+    Raises:
+        DatasetNotFoundError: one line, when the set cannot be found or its models are
+            incomplete.
     """
     if spec == "builtin":
         root = builtin_root()
@@ -110,7 +141,16 @@ def builtin_root() -> Path:
 
 
 def export(obj_set: ObjectSet, out: str | Path) -> Path:
-    """Copy an object set's ``models/`` (and ``models_eval/``) to ``out``, atomically per folder."""
+    """Copy an object set's ``models/`` (and ``models_eval/``) to ``out``, atomically per folder.
+
+    Args:
+        obj_set: the set.
+        out: the output folder (created if needed); existing ``models/`` and
+            ``models_eval/`` folders are replaced.
+
+    Returns:
+        ``out``.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     clean_stale(out)

@@ -17,7 +17,8 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success it is renamed to ``path``.
 
     The temporary name keeps the suffix so that image writers pick the format from it.
-    On an exception (or a killed process) ``path`` is untouched.
+    On an exception (or a killed process) ``path`` is untouched. The parent folder is
+    created if needed.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -31,7 +32,12 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
 
 def write_text(path: str | Path, text: str) -> None:
-    """Write ``text`` atomically (UTF-8)."""
+    """Write ``text`` atomically (UTF-8, fsynced).
+
+    Args:
+        path: the file.
+        text: its content.
+    """
     with atomic_path(path) as tmp:
         with open(tmp, "w", encoding="utf-8") as f:
             f.write(text)
@@ -40,7 +46,12 @@ def write_text(path: str | Path, text: str) -> None:
 
 
 def write_bytes(path: str | Path, data: bytes) -> None:
-    """Write ``data`` atomically."""
+    """Write ``data`` atomically (fsynced).
+
+    Args:
+        path: the file.
+        data: its content.
+    """
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as f:
             f.write(data)
@@ -50,7 +61,11 @@ def write_bytes(path: str | Path, data: bytes) -> None:
 
 def dumps_bop(content: Any) -> str:
     """JSON in bop_toolkit's layout: one top-level key (sorted, ints numerically) or
-    list element per line, inner objects with sorted keys. Any JSON reader reads it."""
+    list element per line, inner objects with sorted keys. Any JSON reader reads it.
+
+    Raises:
+        ValueError: NaN or inf in ``content``.
+    """
     if isinstance(content, dict):
         items = sorted(content.items(), key=lambda kv: _sort_key(kv[0]))
         lines = [f"  {json.dumps(str(k))}: {json.dumps(v, sort_keys=True, allow_nan=False)}" for k, v in items]
@@ -69,6 +84,10 @@ def _sort_key(k: Any) -> tuple[int, Any]:
 
 def write_json(path: str | Path, content: Any) -> None:
     """Write ``content`` as BOP-style JSON (:func:`dumps_bop`), atomically.
+
+    Args:
+        path: the file.
+        content: JSON-serializable content.
 
     Raises:
         ValueError: NaN or inf in ``content``.

@@ -28,6 +28,8 @@ CUBE, TIP = 15.0, 105.0  # u: cube half-size, bar end (= tip face)
 N_KEYPOINTS = 14  # per axis image, in the order of the module docstring
 #: PrimA6D++'s default validity threshold: an axis is valid when its sigma < SIGMA_O (paper: 0.4).
 SIGMA_O = 0.4
+#: PrimA6D++'s default ICP gate: refine with ICP only when ||sigma_valid|| < SIGMA_ICP (paper: 0.4).
+SIGMA_ICP = 0.4
 N_SHARED = 9
 COLORS = np.array([[255, 0, 0], [0, 255, 0], [0, 0, 255]], np.uint8)  # x, y, z bars
 CUBE_COLOR = np.array([255, 255, 255], np.uint8)

@@ -26,7 +26,7 @@ def test_list_builtin_shows_symmetry_classes(builtin_set):
 
 
 def test_export_builtin(builtin_set, tmp_path):
-    r = _run(["datagen", "objects", "export", "--set", "builtin", "--out", str(tmp_path / "bi")])
+    r = _run(["datagen", "objects", "export", "--objects", "builtin", "--out", str(tmp_path / "bi")])
     assert r.returncode == 0, r.stderr
     for sub in ("models", "models_eval"):
         infos = bop.read_models_info(tmp_path / "bi" / sub / "models_info.json")
@@ -42,7 +42,7 @@ def test_real_lmo_models_by_path_and_by_name(lmo_dev, tmp_path):
     by_name = sets.resolve("lmo", bop_root=tmp_path)
     assert by_name.models_dir == tmp_path / "lmo" / "models"
     assert bop.load_model(by_name.model_path(10)).vertices.shape[1] == 3
-    r = _run(["datagen", "objects", "list", "--set", "lmo", "--bop-root", str(tmp_path)])
+    r = _run(["datagen", "objects", "list", "--objects", "lmo", "--bop-root", str(tmp_path)])
     assert r.returncode == 0 and "obj_000010" in r.stdout and "discrete 2-fold" in r.stdout
 
 
@@ -54,8 +54,8 @@ def test_unknown_object_id_is_a_clear_error(lmo_dev):
 
 
 @pytest.mark.parametrize("args,msg", [
-    (["--set", "lmo", "--bop-root", "/nonexistent"], "dataset 'lmo' not found: looked for /nonexistent/lmo"),
-    (["--set", "no-such-set"], "object set 'no-such-set': not 'builtin'"),
+    (["--objects", "lmo", "--bop-root", "/nonexistent"], "dataset 'lmo' not found: looked for /nonexistent/lmo"),
+    (["--objects", "no-such-set"], "object set 'no-such-set': not 'builtin'"),
 ])
 def test_missing_sets_exit_2_with_one_line(args, msg):
     r = _run(["datagen", "objects", "list", *args], {"BOP_DATASETS": ""})
@@ -66,6 +66,6 @@ def test_missing_sets_exit_2_with_one_line(args, msg):
 def test_corrupt_models_info_exit_2(tmp_path):
     (tmp_path / "models").mkdir()
     (tmp_path / "models" / "models_info.json").write_text(json.dumps({"1": {"diameter": "big"}}))
-    r = _run(["datagen", "objects", "list", "--set", str(tmp_path)])
+    r = _run(["datagen", "objects", "list", "--objects", str(tmp_path)])
     assert r.returncode == 2 and "models_info.json: field '1.diameter'" in r.stderr
     assert r.stderr.count("\n") == 1

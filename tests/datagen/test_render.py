@@ -24,7 +24,7 @@ TINY = REPO / "configs" / "datagen" / "tiny.yaml"
 
 
 def _render(out: Path, *args: str, check: bool = True) -> subprocess.CompletedProcess:
-    r = run("datagen", "render", "--objects", "builtin", "--out", out, "--config", TINY, *args)
+    r = run("datagen", "render", "--objects", "builtin", "--dataset", out, "--config", TINY, *args)
     if check:
         assert r.returncode == 0, r.stderr
     return r
@@ -152,7 +152,7 @@ def test_resume_after_a_kill(tmp_path):
     args = ["--scenes", "3", "--images-per-scene", "4", "--seed", "9"]
     _render(tmp_path / "ref", *args)
     out = tmp_path / "killed"
-    proc = subprocess.Popen([str(BIN / "datagen"), "render", "--objects", "builtin", "--out", str(out),
+    proc = subprocess.Popen([str(BIN / "datagen"), "render", "--objects", "builtin", "--dataset", str(out),
                              "--config", str(TINY), *args], env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     split = out / "train_pbr"
@@ -172,7 +172,7 @@ def test_resume_after_a_kill(tmp_path):
 def test_bad_config_names_the_field(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("render: {spp: 0}\n")
-    r = run("datagen", "render", "--out", tmp_path / "o", "--config", bad, timeout=120)
+    r = run("datagen", "render", "--dataset", tmp_path / "o", "--config", bad, timeout=120)
     assert r.returncode == 2 and "bad.yaml: field 'render.spp'" in r.stderr and r.stderr.count("\n") == 1
 
 
@@ -180,7 +180,7 @@ def test_scan_sequence_is_consistent_with_the_robot(tmp_path):
     from robot import kinematics as kin
 
     out = tmp_path / "scan"
-    r = run("datagen", "scan", "--out", out, "--frames", "12", "--config", TINY, timeout=600)
+    r = run("datagen", "scan", "--dataset", out, "--frames", "12", "--config", TINY, timeout=600)
     assert r.returncode == 0, r.stderr
     sdir = bop.scene_dir(out, "test", 0)
     robot = bop.read_scene_robot(sdir / "scene_robot.json")

@@ -108,7 +108,7 @@ def _score(tmp_path, scenes, targets, dets, iou_type="bbox", bbox="amodal", moda
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("coco") / "ds"
-    r = run("datagen", "render", "--objects", "builtin", "--out", out, "--config", TINY, "--scenes", "2",
+    r = run("datagen", "render", "--objects", "builtin", "--dataset", out, "--config", TINY, "--scenes", "2",
             "--split", "test", "--seed", "3")
     assert r.returncode == 0, r.stderr
     return out

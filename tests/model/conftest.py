@@ -18,7 +18,7 @@ def crop_set(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """2 scenes x 3 images of 256 x 192 px with objects 10 and 5 (split train_pbr)."""
     out = tmp_path_factory.mktemp("model-data") / "ds"
     ids = [a for o in OBJ_IDS for a in ("--obj-ids", str(o))]
-    r = run("datagen", "render", "--objects", "builtin", *ids, "--out", out,
+    r = run("datagen", "render", "--objects", "builtin", *ids, "--dataset", out,
             "--config", REPO / "configs" / "datagen" / "tiny.yaml", "--scenes", "2", "--images-per-scene", "3",
             "--width", "256", "--height", "192", "--seed", "5")
     assert r.returncode == 0, r.stderr

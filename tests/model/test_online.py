@@ -203,11 +203,11 @@ def test_training_from_the_online_source_and_from_a_mix(crop_set, tmp_path):
     assert cal["n"] == 8 and len(cal["candidates"]) >= 2
     assert stored == (float("inf") if cal["sigma_o"] is None else cal["sigma_o"])
     assert load_pose_nets(tmp_path / "run-online")[10].sigma_o == stored
-    s = predict(crop_set, "train_pbr", tmp_path / "run-online", tmp_path / "p_ds-train_pbr.csv", device="cpu",
+    s = predict(crop_set, "train_pbr", tmp_path / "run-online", tmp_path / "p_ds-train_pbr.csv", "gt", device="cpu",
                 obj_ids=[10], scene_ids=[0])
     assert s["sigma_o"] == {10: stored}
     assert load_pose_nets(tmp_path / "run-mix")[10].sigma_o is None  # not calibrated: predict uses 0.4
-    s = predict(crop_set, "train_pbr", tmp_path / "run-mix", tmp_path / "q_ds-train_pbr.csv", device="cpu",
+    s = predict(crop_set, "train_pbr", tmp_path / "run-mix", tmp_path / "q_ds-train_pbr.csv", "gt", device="cpu",
                 obj_ids=[10], scene_ids=[0])
     assert s["sigma_o"] == {10: 0.4}
 
@@ -234,7 +234,7 @@ def test_bad_input_gives_one_line_naming_the_value(crop_set, tmp_path):
     cfg.write_text(TINY.read_text().replace("workers: 0}", f"workers: 0, source: online, "
                                                            f"online: {{backgrounds: [{empty}]}}}}"))
     for args, needle in ((["--config", cfg], "has no images"), (["--config", bad], "disk")):
-        r = run("model", "train", "--data", crop_set, "--objects", "10", "--no-segnet", "--out", tmp_path / "r",
+        r = run("model", "train", "--dataset", crop_set, "--obj-ids", "10", "--no-segnet", "--run", tmp_path / "r",
                 *args)
         assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
         assert not (tmp_path / "r" / "run.json").exists()  # nothing half-written

@@ -32,7 +32,7 @@ def simdata(tmp_path_factory) -> Path:
     """A simulated scan (4 objects, 10 frames, noisy joints), written once."""
     d = tmp_path_factory.mktemp("sim")
     mp = pytest.MonkeyPatch()
-    mp.setattr(sys, "argv", ["slam", "simulate", "--out", str(d), "--objects", str(N_OBJ), "--frames",
+    mp.setattr(sys, "argv", ["slam", "simulate", "--out", str(d), "--n-objects", str(N_OBJ), "--frames",
                              str(N_FRAMES), "--seed", "4", "--joint-noise-deg", "0.02"])
     with pytest.raises(SystemExit) as e:
         cli.main()
@@ -54,7 +54,7 @@ def _centre_errors(data: Path, results: Path) -> list[float]:
 def test_refine_end_to_end(simdata, tmp_path, monkeypatch, capsys):
     single = simdata / "sim_sim-test.csv"
     out = tmp_path / "simslam_sim-test.csv"
-    code, stdout, err = _slam(monkeypatch, capsys, "refine", "--data", simdata, "--results", single, "--out", out)
+    code, stdout, err = _slam(monkeypatch, capsys, "refine", "--dataset", simdata, "--results", single, "--out", out)
     assert code == 0, err
     assert "before mm" in stdout and "isam2" in stdout
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporaries left
@@ -78,7 +78,7 @@ def test_no_estimates_give_empty_outputs_not_an_error(simdata, tmp_path, monkeyp
     empty = tmp_path / "none_sim-test.csv"
     bop.write_results(empty, [])
     out = tmp_path / "noneslam_sim-test.csv"
-    code, _, err = _slam(monkeypatch, capsys, "refine", "--data", simdata, "--results", empty, "--out", out)
+    code, _, err = _slam(monkeypatch, capsys, "refine", "--dataset", simdata, "--results", empty, "--out", out)
     assert code == 0, err
     assert bop.read_results(out) == []
     jit = json.loads(out.with_name(out.stem + ".jitter.json").read_text())
@@ -108,7 +108,7 @@ def test_refine_batch_robust_fixed_noise_from_scene_camera(simdata, tmp_path, mo
             (data / rel).write_bytes(p.read_bytes())
     (data / "sim_sim-test.csv").write_bytes((simdata / "sim_sim-test.csv").read_bytes())
     out = tmp_path / "b_sim-test.csv"
-    code, _, err = _slam(monkeypatch, capsys, "refine", "--data", data, "--results", data / "sim_sim-test.csv",
+    code, _, err = _slam(monkeypatch, capsys, "refine", "--dataset", data, "--results", data / "sim_sim-test.csv",
                          "--out", out, "--mode", "batch", "--robust", "huber", "--camera-noise", "fixed:0.1,1.0",
                          "--quiet")
     assert code == 0, err
@@ -132,7 +132,7 @@ def test_bad_inputs_are_one_line_errors(simdata, tmp_path, monkeypatch, capsys):
     out = tmp_path / "r_sim-test.csv"
 
     def refine(results: Path, *extra: str) -> tuple[int, str, str]:
-        return _slam(monkeypatch, capsys, "refine", "--data", simdata, "--results", results, "--out", out,
+        return _slam(monkeypatch, capsys, "refine", "--dataset", simdata, "--results", results, "--out", out,
                      "--quiet", *extra)
 
     bad = tmp_path / "badobj_sim-test.csv"
@@ -146,13 +146,13 @@ def test_bad_inputs_are_one_line_errors(simdata, tmp_path, monkeypatch, capsys):
     bop.write_results(bad, ests[1:])
     _one_line_error(*refine(bad, "--uncertainty", str(bop.uncertainty_path(single)))[::2], "uncertainty.json")
     # the refined file name must follow METHOD_DATASET-SPLIT.csv
-    code, _, err = _slam(monkeypatch, capsys, "refine", "--data", simdata, "--results", single,
+    code, _, err = _slam(monkeypatch, capsys, "refine", "--dataset", simdata, "--results", single,
                          "--out", tmp_path / "refined.csv", "--quiet")
     _one_line_error(code, err, "refined.csv", "file name")
     cfg = tmp_path / "bad.yaml"
     cfg.write_text("objects: {trans_sigma_mm: 0}\n")
     _one_line_error(*refine(single, "--config", str(cfg))[::2], "bad.yaml", "field 'objects.trans_sigma_mm'")
-    code, _, err = _slam(monkeypatch, capsys, "refine", "--data", simdata, "--split", "val", "--results", single,
+    code, _, err = _slam(monkeypatch, capsys, "refine", "--dataset", simdata, "--split", "val", "--results", single,
                          "--out", out)
     _one_line_error(code, err, "split 'val' not found")
     code, _, err = refine(single, "--camera-noise", "fk:x")
@@ -165,12 +165,12 @@ def test_fk_cameras_of_a_datagen_scan_match_its_scene_camera(tmp_path):
     datagen writes it: FK of the joints composed with it gives back the cameras that
     datagen writes to scene_camera.json."""
     from datagen.config import ScanConfig
-    from datagen.scan import plan_scan, robot_scene
+    from datagen.scan import robot_scene, scan_from_config
     from slam.config import SlamConfig
     from slam.refine import scene_cameras
 
-    scan = plan_scan(np.random.default_rng(0), ScanConfig(hand_eye_rpy=(5.0, -3.0, 90.0)),
-                     np.array([550.0, 0.0, 30.0]), 6)
+    scan = scan_from_config(np.random.default_rng(0), ScanConfig(hand_eye_rpy=(5.0, -3.0, 90.0)),
+                            np.array([550.0, 0.0, 30.0]), 6)
     bop.write_scene_robot(tmp_path / "scene_robot.json", robot_scene(scan))
     cams, source = scene_cameras(tmp_path, SlamConfig())
     assert source == "fk" and sorted(cams) == list(range(6))

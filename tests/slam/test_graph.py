@@ -40,7 +40,7 @@ def _cameras(n: int, rng: np.random.Generator, radius: float = 450.0) -> np.ndar
 
 def _frames(T_wc: np.ndarray, dets: list[list[PoseMeasurement]], cfg) -> list[Frame]:
     cov = G.camera_covariance(cfg, mode="fixed")
-    return [Frame(im_id=i, T_wc=T, cov=cov, detections=tuple(d)) for i, (T, d) in enumerate(zip(T_wc, dets))]
+    return [Frame(im_id=i, T_wc=T, cov=cov, measurements=tuple(d)) for i, (T, d) in enumerate(zip(T_wc, dets))]
 
 
 def _observe(T_wc: np.ndarray, T_wm: np.ndarray, obj_id: int, noise: np.ndarray | None = None) -> PoseMeasurement:
@@ -130,7 +130,7 @@ def _graph(frames, forms, cfg):
     landmarks: list = []
     graph, values = G.base_graph(cfg)
     for i, fr in enumerate(frames):
-        obs, _ = associate(landmarks, i, fr.T_wc, list(fr.detections), forms, 0.5)
+        obs, _ = associate(landmarks, i, fr.T_wc, list(fr.measurements), forms, 0.5)
         g, v = G.frame_graph(i, fr.T_wc, fr.cov, obs, landmarks, cfg, frames[i - 1].T_wc if i else None)
         graph.push_back(g)
         values.insert(v)
@@ -154,7 +154,7 @@ def test_symmetric_axis_recovered_and_rotation_about_it_left_free():
     np.testing.assert_allclose(lm.R @ forms[1].centre + lm.t, T_wm[:3, :3] @ forms[1].centre + T_wm[:3, 3],
                                atol=1e-6)
     # the rotation about the axis is that of one of the single-view estimates
-    measured = [fr.T_wc[:3, :3] @ fr.detections[0].R for fr in frames]
+    measured = [fr.T_wc[:3, :3] @ fr.measurements[0].R for fr in frames]
     assert min(_angle_deg(lm.R, Rm) for Rm in measured) < 1e-6
 
 
@@ -337,7 +337,7 @@ def test_uncertainty_pattern_selects_the_axis_form():
     primitive valid gets the axis form about model y; without the option it stays a pose."""
     d = replace(_observe(np.eye(4), make_T(np.eye(3), [0.0, 0.0, 500.0]), 5),
                 valid_axes=np.array([False, True, False]))
-    frames = [Frame(im_id=0, T_wc=np.eye(4), cov=np.eye(6), detections=(d, d))]
+    frames = [Frame(im_id=0, T_wc=np.eye(4), cov=np.eye(6), measurements=(d, d))]
     on = resolve_forms(INFOS, frames, load_config(None, **{"symmetry.from_uncertainty": True}))
     assert on[5].kind == "axis" and list(on[5].axis) == [0.0, 1.0, 0.0]
     assert resolve_forms(INFOS, frames, load_config(None))[5].kind == "pose"

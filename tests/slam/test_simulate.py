@@ -24,7 +24,7 @@ def test_detection_noise_statistics():
     T[:3, 3] = [10.0, -20.0, 500.0]
     v, w = [], []
     for _ in range(4000):
-        d = S.noisy_detection(rng, T, INFOS[5], 5, sim, outlier=False)
+        d = S.noisy_measurement(rng, T, INFOS[5], 5, sim, outlier=False)
         v.append(T[:3, :3].T @ (d.t - T[:3, 3]))
         w.append(Rotation.from_matrix(T[:3, :3].T @ d.R).as_rotvec())
     np.testing.assert_allclose(np.std(v, axis=0), 5.0, rtol=0.1)
@@ -36,12 +36,12 @@ def test_outliers_and_symmetric_flips():
     T = np.eye(4)
     T[:3, 3] = [0.0, 0.0, 500.0]
     exact = S.SimConfig(rot_sigma_deg=0.0, trans_sigma_mm=0.0, outlier_deg=30.0, outlier_mm=20.0)
-    d = S.noisy_detection(rng, T, INFOS[5], 5, exact, outlier=True)
+    d = S.noisy_measurement(rng, T, INFOS[5], 5, exact, outlier=True)
     assert abs(np.rad2deg(np.linalg.norm(Rotation.from_matrix(d.R).as_rotvec())) - 30.0) < 1e-9
     assert abs(np.linalg.norm(d.t - T[:3, 3]) - 20.0) < 1e-9
     # a continuous-z object reported as a random rotation about z: same axis and centre
     for _ in range(5):
-        d = S.noisy_detection(rng, T, INFOS[1], 1, exact, outlier=False)
+        d = S.noisy_measurement(rng, T, INFOS[1], 1, exact, outlier=False)
         np.testing.assert_allclose(d.R[:, 2], [0, 0, 1], atol=1e-12)
         np.testing.assert_allclose(d.t, T[:3, 3], atol=1e-9)
         assert list(d.valid_axes) == [False, False, True]
