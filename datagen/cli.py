@@ -94,9 +94,11 @@ def _generate(dataset: Path | None, old_out: Path | None, objects: str, obj_ids:
         s = pipeline.generate(out, objects, ids, split, scenes, config, overrides=overrides,
                               seed=seed, workers=workers, scheduler=scheduler, resume=resume,
                               bop_root=bop_root, scan=scan, progress=tick)
+    for w in s.warnings:
+        typer.echo(f"datagen: warning: {w}", err=True)
     msg = f"wrote {s.images} images in {s.scenes} scenes to {s.split_dir}"
     if s.targets is not None:
-        msg += (f"; {s.targets} targets in {bop.targets_path(out, split).name} "
+        msg += (f"; {s.targets} target instances in {bop.targets_path(out, split).name} "
                 f"(images: {bop.targets_path(out, split, protocol='bop24').name})")
     typer.echo(msg)
 

@@ -378,14 +378,29 @@ def write_dataset_files(out: Path, models_dir: Path, models_eval_dir: Path | Non
         shutil.rmtree(tmp, ignore_errors=True)
         shutil.copytree(src, tmp)
         os.replace(tmp, out / name)
-    bop.write_camera_json(out / "camera.json", bop.DatasetCamera(w, h, K, cfg.labels.depth_scale))
+    cam = bop.DatasetCamera(w, h, K, cfg.labels.depth_scale)
+    path = out / "camera.json"
+    if path.is_file():  # one camera per dataset (BOP): a split of another camera would misdescribe the others
+        old = bop.read_camera_json(path)
+        for field, a, b in (("width", old.width, w), ("height", old.height, h), ("depth_scale", old.depth_scale,
+                                                                                   cam.depth_scale)):
+            if not np.isclose(a, b):
+                raise bop.FormatError(path, field, f"the dataset's camera has {field} {a:g}, this run {b:g}; "
+                                      f"render into another dataset folder, or with the same camera settings")
+        for field, (i, j) in (("fx", (0, 0)), ("fy", (1, 1)), ("cx", (0, 2)), ("cy", (1, 2))):
+            if not np.isclose(old.K[i, j], K[i, j], rtol=0, atol=1e-6):
+                raise bop.FormatError(path, field, f"the dataset's camera has {field} {old.K[i, j]:g}, this run "
+                                      f"{K[i, j]:g}; render into another dataset folder, or with the same "
+                                      f"camera settings")
+        return
+    bop.write_camera_json(path, cam)
 
 
 def write_targets(out: Path, split: str, visib_min: float = 0.1) -> int:
     """The split's targets files from the written scenes: BOP19 (``bop.targets_path``):
     objects with visib_fract >= visib_min, inst_count = their number per image; BOP24
     (``bop.targets_path(..., protocol="bop24")``, 6D detection): every image. Returns the
-    number of BOP19 targets."""
+    number of BOP19 target instances (the sum of ``inst_count``)."""
     targets = []
     images = []
     for s in sorted(complete_scenes(out / split)):
@@ -401,7 +416,7 @@ def write_targets(out: Path, split: str, visib_min: float = 0.1) -> int:
             targets += [bop.Target(s, im_id, o, n) for o, n in counts.items()]
     bop.write_targets(bop.targets_path(out, split), targets)
     bop.write_targets_bop24(bop.targets_path(out, split, protocol="bop24"), images)
-    return len(targets)
+    return sum(t.inst_count for t in targets)
 
 
 def run(jobs: list[SceneJob], workers: int = 1, scheduler: str | None = None,
@@ -460,14 +475,18 @@ class GenerateSummary:
         images: images rendered by this call.
         scenes: scenes rendered by this call (``resume`` skips complete ones).
         split_dir: the split folder, ``out / split``.
-        targets: BOP19 targets written for a test split (``split`` starting with "test"),
+        targets: BOP19 target instances (the sum of ``inst_count``, as ``evaluate``
+            counts targets) written for a test split (``split`` starting with "test"),
             else None.
+        warnings: one line per setting the run could not honour (e.g. fewer instances
+            per scene than ``objects.per_scene`` asks).
     """
 
     images: int
     scenes: int
     split_dir: Path
     targets: int | None
+    warnings: tuple[str, ...] = ()
 
 
 def generate(out: str | Path, objects: str = "builtin", obj_ids: list[int] | None = None,
@@ -525,6 +544,12 @@ def generate(out: str | Path, objects: str = "builtin", obj_ids: list[int] | Non
         cfg = load_config(config, **overrides)
     obj_set = sets.resolve(objects, bop_root)
     ids = tuple(obj_set.select(obj_ids))
+    warnings = []
+    cap = len(ids) * cfg.objects.max_instances
+    if cfg.objects.per_scene[1] > cap:
+        warnings.append(f"objects.per_scene asks for up to {cfg.objects.per_scene[1]} instances, but {len(ids)} "
+                        f"object id(s) x objects.max_instances {cfg.objects.max_instances} allow {cap}: scenes "
+                        f"get at most {cap}")
     out.mkdir(parents=True, exist_ok=True)
     n_threads = max(1, (os.cpu_count() or 1) // workers) if workers > 1 else 0
     # absolute paths: Dask workers may run in another working directory
@@ -545,7 +570,7 @@ def generate(out: str | Path, objects: str = "builtin", obj_ids: list[int] | Non
         progress(0, total)
     n_images = run(jobs, workers, scheduler, progress=tick)
     targets = write_targets(out, split) if split.startswith("test") else None
-    return GenerateSummary(n_images, len(jobs), out / split, targets)
+    return GenerateSummary(n_images, len(jobs), out / split, targets, tuple(warnings))
 
 
 def _override(cfg: DatagenConfig, overrides: dict[str, object]) -> DatagenConfig:

@@ -164,12 +164,14 @@ def sample_scene(rng: np.random.Generator, cfg: DatagenConfig, models: dict[int,
     from .textures import texture
 
     oc = cfg.objects
-    n_inst = int(rng.integers(oc.per_scene[0], oc.per_scene[1] + 1))
+    # at most max_instances of each id: fewer instances than per_scene asks when the ids
+    # cannot fill it (generate() says so once)
+    n_inst = min(int(rng.integers(oc.per_scene[0], oc.per_scene[1] + 1)), len(obj_ids) * oc.max_instances)
     counts: dict[int, int] = {}
     chosen: list[int] = []
     while len(chosen) < n_inst:
         i = int(rng.choice(obj_ids))
-        if counts.get(i, 0) < oc.max_instances or len(obj_ids) * oc.max_instances < n_inst:
+        if counts.get(i, 0) < oc.max_instances:
             counts[i] = counts.get(i, 0) + 1
             chosen.append(i)
     posed = []

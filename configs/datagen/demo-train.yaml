@@ -1,7 +1,8 @@
 # Training images for the demo's pose networks on a 2-core machine: 320 x 240 at 16 spp,
 # the LM-O field of view (fx 572.4 at 640 px), cameras close enough for ~40-80 px objects.
+# 4-7 instances per scene of the demo's 2 objects: up to 7 of one id.
 images_per_scene: 5
 camera: {width: 320, height: 240, fx: 572.4, distance: [350, 700], elevation: [25, 80]}
-objects: {per_scene: [4, 7], max_instances: 2, distractors: [0, 2]}
+objects: {per_scene: [4, 7], max_instances: 7, distractors: [0, 2]}
 room: {texture_size: 128}
 render: {spp: 16, max_depth: 4, rr_depth: 2}

@@ -19,6 +19,8 @@ SCENE_FILES = ("scene_camera.json", "scene_gt.json")
 #: Model folders of the named BOP datasets, in order of preference
 #: (T-LESS ships models_cad; eval models are always models_eval).
 MODEL_DIRS = {"tless": ("models_cad", "models", "models_reconst")}
+#: Where the BOP datasets are downloaded from (named in the messages of a missing dataset).
+BOP_SITE = "https://bop.felk.cvut.cz/datasets/"
 
 
 class DatasetNotFoundError(FileNotFoundError):
@@ -51,12 +53,12 @@ def locate_dataset(name: str, root: str | Path | None = None) -> Path:
     if base is None:
         raise DatasetNotFoundError(
             f"dataset '{name}': no BOP root given; pass --bop-root DIR or set $BOP_DATASETS to the folder "
-            f"that holds {name}/ (download {name} from the BOP benchmark site and unzip it there)")
+            f"that holds {name}/ (download {name} from {BOP_SITE} and unzip it there)")
     path = base / name
     if not path.is_dir():
         raise DatasetNotFoundError(
-            f"dataset '{name}' not found: looked for {path}; download {name} (base and models zips) from the "
-            f"BOP benchmark site and unzip it under {base}, or point --bop-root/$BOP_DATASETS elsewhere")
+            f"dataset '{name}' not found: looked for {path}; download {name} (base and models zips) from "
+            f"{BOP_SITE} and unzip it under {base}, or point --bop-root/$BOP_DATASETS elsewhere")
     return path
 
 
@@ -85,7 +87,8 @@ def models_dir(dataset_dir: str | Path, eval_models: bool = False, name: str | N
     for n in names:
         if (d / n / "models_info.json").is_file():
             return d / n
-    raise DatasetNotFoundError(f"{d}: no {' or '.join(n + '/models_info.json' for n in names)}")
+    raise DatasetNotFoundError(f"{d}: no {' or '.join(n + '/models_info.json' for n in names)} (the models zip "
+                               f"of a BOP dataset, from {BOP_SITE}, unzips to these)")
 
 
 def is_scene_dir(path: Path) -> bool:

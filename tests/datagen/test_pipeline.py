@@ -29,7 +29,8 @@ def generated(tmp_path_factory) -> tuple[Path, pipeline.GenerateSummary, list[tu
 def test_generate_summary_progress_and_resume(generated):
     out, s, calls = generated
     assert (s.images, s.scenes, s.split_dir) == (2, 1, out / "test")
-    assert s.targets == len(bop.read_targets(bop.targets_path(out, "test"))) > 0
+    # targets counts instances (the sum of inst_count), as evaluate does
+    assert s.targets == sum(t.inst_count for t in bop.read_targets(bop.targets_path(out, "test"))) > 0
     assert calls == [(0, 2), (1, 2), (2, 2)]
     assert bop.read_camera_json(out / "camera.json").width == 64
     with pytest.raises(FileExistsError, match="--resume"):
@@ -69,3 +70,47 @@ def test_setup_scene_and_render_image_give_the_written_scene(generated, builtin_
     pipeline.setup_scene(job)  # the same render settings: reuses, and rebuilds, the renderer
     with pytest.raises(RuntimeError, match="set it up again"):
         pipeline.render_image(scene, 0)
+
+
+def test_targets_count_as_evaluate_counts_them(generated):
+    from evaluation import bop19
+    from evaluation.gt_results import gt_estimates
+
+    out, s, _ = generated
+    scores = bop19.evaluate(out, gt_estimates(out, "test"), split="test", metrics=["mspd"])
+    assert scores.n_targets == s.targets
+
+
+def test_a_split_of_another_camera_is_refused(generated, tmp_path):
+    out, _, _ = generated
+    before = (out / "camera.json").read_bytes()
+    for key, value, field in (("camera.width", 80, "width"), ("camera.fx", 600.0, "fx")):
+        with pytest.raises(bop.FormatError, match=rf"camera.json: field '{field}'"):
+            pipeline.generate(out, split="train_pbr", config=TINY, overrides={**SMALL, key: value}, seed=4)
+    assert (out / "camera.json").read_bytes() == before
+    assert not (out / "train_pbr").exists()  # refused before any scene
+
+
+def test_instances_are_clamped_to_what_the_ids_allow(builtin_set):
+    import trimesh
+
+    from datagen.sampler import sample_scene
+
+    mesh = trimesh.load(builtin_set.model_path(5), process=False)
+    models = {5: (np.asarray(mesh.vertices), np.asarray(mesh.faces))}
+    cfg = load_config(TINY, **{"objects.per_scene": (5, 5), "objects.max_instances": 2})
+    for seed in range(3):
+        spec = sample_scene(np.random.default_rng(seed), cfg, models, [5], 1)
+        assert [inst.obj_id for inst in spec.instances] == [5, 5]  # 1 id x 2, not the 5 asked for
+    cfg = load_config(TINY, **{"objects.per_scene": (3, 3), "objects.max_instances": 4})
+    assert len(sample_scene(np.random.default_rng(0), cfg, models, [5], 1).instances) == 3
+
+
+def test_generate_says_once_when_instances_are_clamped(tmp_path):
+    s = pipeline.generate(tmp_path / "ds", "builtin", [5], "train_pbr", 1, TINY,
+                          overrides={**SMALL, "objects.per_scene": (3, 4), "objects.max_instances": 1,
+                                     "images_per_scene": 1})
+    assert s.warnings == ("objects.per_scene asks for up to 4 instances, but 1 object id(s) x "
+                          "objects.max_instances 1 allow 1: scenes get at most 1",)
+    gt = bop.read_scene_gt(bop.scene_dir(tmp_path / "ds", "train_pbr", 0) / "scene_gt.json")
+    assert [len(v) for v in gt.values()] == [1]
