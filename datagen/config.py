@@ -7,7 +7,7 @@ An invalid file fails with one line naming the file and the field.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import AfterValidator, Field
 
@@ -82,6 +82,10 @@ class RoomConfig(StrictConfig):
 
 class RenderConfig(StrictConfig):
     spp: int = Field(64, ge=1)
+    # Mitsuba's sample generator; stratified, multijitter and orthogonal round spp to a
+    # square (orthogonal: of a prime), ldsampler to a power of two
+    sampler: Literal["independent", "stratified", "multijitter", "ldsampler", "orthogonal"] = "independent"
+    denoise: bool | Literal["auto"] = False  # OIDN on colour + albedo + normal (datagen.denoise)
     max_depth: int = Field(6, ge=1)  # path length; a closed room keeps every path bouncing to it
     rr_depth: int = Field(5, ge=1)  # Russian roulette from this depth (Mitsuba's default 5; 2 is ~1.7x faster)
     variant: str = "auto"  # auto: cuda_ad_rgb on a GPU, llvm_ad_rgb with libLLVM, else scalar_rgb

@@ -217,11 +217,11 @@ def setup_scene(job: SceneJob) -> Scene:
         set_threads(job.threads)
     models = load_models(job.models_dir, job.obj_ids)
     rc = cfg.render
-    key = (f"render:{w}x{h}:{rc.spp}:{rc.max_depth}:{rc.rr_depth}:{job.flat_shading}:"
+    key = (f"render:{w}x{h}:{rc.spp}:{rc.max_depth}:{rc.rr_depth}:{rc.sampler}:{rc.denoise}:{job.flat_shading}:"
            f"{K.tobytes().hex()}")
     if key not in _STATE:  # renderer, labeler, the Scene that holds them
         _STATE[key] = [MitsubaRenderer(w, h, K, rc.spp, rc.max_depth, rc.variant, job.flat_shading,
-                                       rc.rr_depth), Labeler(w, h), None]
+                                       rc.rr_depth, rc.sampler, rc.denoise), Labeler(w, h), None]
     slot = _STATE[key]
     pbr, labeler = slot[0], slot[1]
     rng = np.random.default_rng([job.seed, job.scene_id])
@@ -382,14 +382,14 @@ def write_dataset_files(out: Path, models_dir: Path, models_eval_dir: Path | Non
     path = out / "camera.json"
     if path.is_file():  # one camera per dataset (BOP): a split of another camera would misdescribe the others
         old = bop.read_camera_json(path)
-        for field, a, b in (("width", old.width, w), ("height", old.height, h), ("depth_scale", old.depth_scale,
+        for name, a, b in (("width", old.width, w), ("height", old.height, h), ("depth_scale", old.depth_scale,
                                                                                    cam.depth_scale)):
             if not np.isclose(a, b):
-                raise bop.FormatError(path, field, f"the dataset's camera has {field} {a:g}, this run {b:g}; "
+                raise bop.FormatError(path, name, f"the dataset's camera has {name} {a:g}, this run {b:g}; "
                                       f"render into another dataset folder, or with the same camera settings")
-        for field, (i, j) in (("fx", (0, 0)), ("fy", (1, 1)), ("cx", (0, 2)), ("cy", (1, 2))):
+        for name, (i, j) in (("fx", (0, 0)), ("fy", (1, 1)), ("cx", (0, 2)), ("cy", (1, 2))):
             if not np.isclose(old.K[i, j], K[i, j], rtol=0, atol=1e-6):
-                raise bop.FormatError(path, field, f"the dataset's camera has {field} {old.K[i, j]:g}, this run "
+                raise bop.FormatError(path, name, f"the dataset's camera has {name} {old.K[i, j]:g}, this run "
                                       f"{K[i, j]:g}; render into another dataset folder, or with the same "
                                       f"camera settings")
         return

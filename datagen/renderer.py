@@ -115,14 +115,21 @@ class MitsubaRenderer:
         face_normals: flat shading (CAD parts) instead of smooth vertex normals, for models
             without vertex colours.
         rr_depth: path depth from which Russian roulette starts.
+        sampler: Mitsuba sampler plugin (``independent``, ``stratified``, ``multijitter``,
+            ``ldsampler``, ``orthogonal``).
+        denoise: ``render.denoise`` (``True``, ``False`` or ``"auto"``, :mod:`datagen.denoise`).
     """
 
     def __init__(self, width: int, height: int, K: np.ndarray, spp: int, max_depth: int = 6,
-                 variant: str = "auto", face_normals: bool = True, rr_depth: int = 5) -> None:
+                 variant: str = "auto", face_normals: bool = True, rr_depth: int = 5,
+                 sampler: str = "independent", denoise: bool | str = False) -> None:
+        from . import denoise as dn
+
         select_variant(variant)
         self.width, self.height, self.K = int(width), int(height), np.asarray(K, float)
         self.spp, self.max_depth, self.face_normals = int(spp), int(max_depth), face_normals
-        self.rr_depth = int(rr_depth)
+        self.rr_depth, self.sampler = int(rr_depth), sampler
+        self._denoise = dn.load(denoise)
         self._dir = tempfile.TemporaryDirectory(prefix="prima6d-mi-")
         self._model_files: dict[int, Path] = {}
         self._scene = None
@@ -154,7 +161,7 @@ class MitsubaRenderer:
             "principal_point_offset_x": (W / 2 - K[0, 2]) / W, "principal_point_offset_y": (H / 2 - K[1, 2]) / H,
             "near_clip": 10.0, "far_clip": 20000.0,
             "film": {"type": "hdrfilm", "width": W, "height": H, "rfilter": {"type": "box"}, "pixel_format": "rgb"},
-            "sampler": {"type": "independent", "sample_count": self.spp},
+            "sampler": {"type": self.sampler, "sample_count": self.spp},
         }
 
     def build(self, spec: SceneSpec, models: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray | None]],
@@ -172,9 +179,12 @@ class MitsubaRenderer:
         """
         import mitsuba as mi
 
-        d: dict = {"type": "scene",
-                   "integrator": {"type": "path", "max_depth": self.max_depth, "rr_depth": self.rr_depth},
-                   "sensor": self._sensor()}
+        from .denoise import AOVS
+
+        path = {"type": "path", "max_depth": self.max_depth, "rr_depth": self.rr_depth}
+        # the aov integrator adds albedo and normal channels; the colour is the path tracer's, unchanged
+        integrator = {"type": "aov", "aovs": AOVS, "integrator": path} if self._denoise else path
+        d: dict = {"type": "scene", "integrator": integrator, "sensor": self._sensor()}
         if spec.env_radiance > 0:
             d["env"] = {"type": "constant", "radiance": {"type": "rgb", "value": spec.env_radiance}}
         for k, inst in enumerate(spec.instances):
@@ -226,15 +236,15 @@ class MitsubaRenderer:
             seed: sampler seed (its low 31 bits are used).
 
         Returns:
-            (H, W, 3) uint8 sRGB image.
+            (H, W, 3) uint8 sRGB image (denoised when the renderer denoises).
         """
         import mitsuba as mi
 
         T_wc = np.linalg.inv(_pose(R_w2c, t_w2c)) @ np.diag([-1.0, -1.0, 1.0, 1.0])
         self._params["sensor.to_world"] = mi.Transform4f(T_wc.tolist())
         self._params.update()
-        img = mi.render(self._scene, spp=self.spp, seed=int(seed) & 0x7FFFFFFF)
-        return srgb8(np.array(img)[..., :3])
+        img = np.array(mi.render(self._scene, spp=self.spp, seed=int(seed) & 0x7FFFFFFF))
+        return srgb8(self._denoise(img) if self._denoise else img[..., :3])
 
 
 def room_quads(floor_size: float, wall_height: float, walls: bool) -> list[tuple[str, float, np.ndarray]]:
