@@ -238,13 +238,17 @@ class MitsubaRenderer:
         Returns:
             (H, W, 3) uint8 sRGB image (denoised when the renderer denoises).
         """
+        return srgb8(self.render_linear(R_w2c, t_w2c, seed))
+
+    def render_linear(self, R_w2c: np.ndarray, t_w2c: np.ndarray, seed: int) -> np.ndarray:
+        """:meth:`render` before the sRGB transfer: (H, W, 3) float32 linear RGB radiance."""
         import mitsuba as mi
 
         T_wc = np.linalg.inv(_pose(R_w2c, t_w2c)) @ np.diag([-1.0, -1.0, 1.0, 1.0])
         self._params["sensor.to_world"] = mi.Transform4f(T_wc.tolist())
         self._params.update()
         img = np.array(mi.render(self._scene, spp=self.spp, seed=int(seed) & 0x7FFFFFFF))
-        return srgb8(self._denoise(img) if self._denoise else img[..., :3])
+        return self._denoise(img) if self._denoise else np.ascontiguousarray(img[..., :3])
 
 
 def room_quads(floor_size: float, wall_height: float, walls: bool) -> list[tuple[str, float, np.ndarray]]:

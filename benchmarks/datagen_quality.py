@@ -1,0 +1,295 @@
+"""Image quality per second of datagen's path tracer (Mitsuba 3: samplers, raw and denoised)
+against Blender Cycles (what BlenderProc drives) on the same scenes.
+
+    python benchmarks/datagen_quality.py [--scenes 2] [--repeats 3] [--ref-renders 6 --ref-spp 512]
+        [--cycles-python .venv-cycles/bin/python] [--out benchmarks/results/datagen_quality]
+
+Scenes: datagen's own (configs/datagen/default.yaml: a closed room with procedural
+textures, area lights), 10 built-in parts, 640 x 480, one camera each. Per scene:
+
+1. the converged reference of each renderer: the mean of --ref-renders independent renders
+   (other seeds) of --ref-spp samples (Mitsuba: ldsampler; Cycles: raw, no denoiser), in
+   linear RGB. Its own noise floor is reported as the PSNR between the means of its two
+   halves (the full reference is ~3 dB cleaner than that);
+2. Mitsuba raw at 8/16/32/64 spp with each sampler (independent, stratified, multijitter,
+   ldsampler, orthogonal; the samples actually taken are shown, since some round), and
+   denoised (OIDN on colour + albedo + normal, ``render.denoise``) at 4/8/16 spp;
+3. Cycles (a separate venv with bpy, benchmarks/cycles_render.py; skipped with one line
+   when it is missing) at 16/64 spp raw and with its OIDN denoiser (albedo + normal), no
+   adaptive sampling, its default light clamping, the same path length;
+   Mitsuba and Cycles alternate per scene, so both see the same machine load;
+4. PSNR (dB) and SSIM (scikit-image) of the sRGB 8-bit images against the renderer's own
+   reference, and seconds per image: the median of --repeats renders of the built scene
+   (Mitsuba ``mi.render`` after one untimed render that compiles its kernels, Cycles
+   ``bpy.ops.render.render`` with persistent data after a warm-up render). Mitsuba's
+   figure also has the labels (depth, masks, visible masks, gt_info, primitives; datagen's
+   rasterizer), measured once per scene; Cycles' has none.
+
+Prints a table per configuration (mean over scenes), each renderer's quality-per-second
+frontier, and for each quality level on Cycles' frontier the time Mitsuba's frontier needs
+for it (the ratio at equal PSNR); writes OUT.md and OUT.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from datagen import pipeline  # noqa: E402
+from datagen.config import load_config  # noqa: E402
+from datagen.objects.sets import resolve  # noqa: E402
+from datagen.renderer import MitsubaRenderer, quad_mesh, room_quads, srgb8  # noqa: E402
+from evaluation.bop.atomic import write_text  # noqa: E402
+
+SAMPLERS = ("independent", "stratified", "multijitter", "ldsampler", "orthogonal")
+RAW_SPP = (8, 16, 32, 64)
+DENOISED_SPP = (4, 8, 16)
+CYCLES = (("cycles raw", 16, False), ("cycles raw", 64, False), ("cycles denoised", 4, True),
+          ("cycles denoised", 16, True), ("cycles denoised", 64, True))
+
+
+def scene_config(width: int, height: int):
+    return load_config(REPO / "configs" / "datagen" / "default.yaml", **{
+        "objects.per_scene": (10, 10), "images_per_scene": 1, "camera.width": width, "camera.height": height})
+
+
+def psnr(a: np.ndarray, b: np.ndarray) -> float:
+    mse = float(np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2))
+    return float("inf") if mse == 0 else 10.0 * np.log10(255.0**2 / mse)
+
+
+def ssim(a: np.ndarray, b: np.ndarray) -> float:
+    from skimage.metrics import structural_similarity
+
+    return float(structural_similarity(a, b, channel_axis=2, data_range=255))
+
+
+def export_scene(scene: pipeline.Scene, path: Path) -> None:
+    """The scene as Cycles' input (benchmarks/cycles_render.py): world meshes, materials,
+    textures, lights, camera."""
+    spec, cfg = scene.spec, scene.job.cfg
+    models = pipeline.load_models(scene.job.models_dir, scene.job.obj_ids)
+    arrays, meshes = {}, []
+
+    def add(v, f, material, uv=None):
+        i = len(meshes)
+        arrays[f"v{i}"], arrays[f"f{i}"] = np.asarray(v, np.float64), np.asarray(f, np.int64)
+        if uv is not None:
+            arrays[f"uv{i}"] = np.asarray(uv, np.float64)
+        meshes.append(material)
+
+    for inst in spec.instances:
+        v, f, _, _ = models[inst.obj_id]
+        m = inst.material
+        add(v @ inst.R.T + inst.t, f, {"type": "principled", "base_color": list(map(float, m["base_color"])),
+                                       "roughness": float(m["roughness"]), "specular": float(m["specular"]),
+                                       "metallic": float(m["metallic"])})
+    for d in spec.distractors:
+        add(d.vertices, d.faces, {"type": "principled", "base_color": list(map(float, d.material["base_color"])),
+                                  "roughness": float(d.material["roughness"])})
+    room = cfg.room
+    reps = room.floor_size / spec.texture_scale
+    arrays["tex0"], arrays["tex1"] = spec.floor_texture, spec.wall_texture
+    for name, tex, M in room_quads(room.floor_size, room.wall_height, room.walls):
+        v, f = quad_mesh(M)
+        uv = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float) * [reps, reps * tex]
+        add(v, f, {"type": "textured", "texture": 0 if name == "floor" else 1, "roughness": 0.6}, uv)
+    if spec.lights:  # one emitter of all panels, as datagen.renderer builds it
+        radiance = np.mean([li.radiance for li in spec.lights], axis=0)
+        for li in spec.lights:
+            M = np.eye(4)
+            M[:3, :3], M[:3, 3] = np.diag([li.size / 2, -li.size / 2, -1.0]), li.centre
+            v, f = quad_mesh(M)
+            add(v, f, {"type": "emission", "radiance": list(map(float, radiance))})
+    R, t = spec.cameras[0]
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R.T, -R.T @ t
+    meta = {"width": scene.width, "height": scene.height, "K": scene.K.tolist(), "T_world_cam": T.tolist(),
+            "env_radiance": float(spec.env_radiance), "max_depth": cfg.render.max_depth, "meshes": meshes,
+            "n_textures": 2}
+    np.savez(path, meta=json.dumps(meta), **arrays)
+
+
+def mitsuba_renderer(scene: pipeline.Scene, sampler: str, denoise: bool) -> MitsubaRenderer:
+    cfg = scene.job.cfg
+    r = MitsubaRenderer(scene.width, scene.height, scene.K, 1, cfg.render.max_depth, cfg.render.variant,
+                        scene.job.flat_shading, cfg.render.rr_depth, sampler, denoise)
+    models = pipeline.load_models(scene.job.models_dir, scene.job.obj_ids)
+    r.build(scene.spec, {i: models[i][:3] for i in scene.job.obj_ids}, cfg.room.floor_size,
+            cfg.room.wall_height, cfg.room.walls)
+    return r
+
+
+def timed(fn, *args):
+    t0 = time.perf_counter()
+    out = fn(*args)
+    return out, time.perf_counter() - t0
+
+
+def mitsuba_runs(scene: pipeline.Scene, repeats: int, ref_renders: int, ref_spp: int) -> tuple[dict, dict]:
+    R, t = scene.spec.cameras[0]
+    ref_r = mitsuba_renderer(scene, "ldsampler", False)
+    ref_r.spp = ref_spp
+    ref_r.render(R, t, 99)
+    refs = [ref_r.render_linear(R, t, 10_000 + k) for k in range(ref_renders)]
+    h = ref_renders // 2
+    ref = srgb8(np.mean(refs, axis=0))
+    floor = psnr(srgb8(np.mean(refs[:h], axis=0)), srgb8(np.mean(refs[h:], axis=0)))
+    (_, labels_s) = min((timed(pipeline.render_labels, scene, 0) for _ in range(3)), key=lambda x: x[1])
+    rows = {}
+    for sampler in SAMPLERS:
+        for denoise, spps in ((False, RAW_SPP), (True, DENOISED_SPP)):
+            if denoise and sampler not in ("independent", "ldsampler", "multijitter"):
+                continue
+            r = mitsuba_renderer(scene, sampler, denoise)
+            for spp in spps:
+                r.spp = spp
+                r.render(R, t, 99)  # warm-up: Dr.Jit compiles the kernels of a new configuration once
+                imgs, secs = [], []
+                for k in range(repeats):
+                    img, dt = timed(r.render, R, t, k)
+                    imgs.append(img)
+                    secs.append(dt)
+                taken = int(r._scene.sensors()[0].sampler().sample_count())
+                name = f"mitsuba {'denoised' if denoise else 'raw'} {sampler}"
+                rows[(name, spp)] = {"renderer": "mitsuba", "spp": taken, "psnr": float(np.mean([psnr(i, ref) for i in imgs])),
+                                     "ssim": float(np.mean([ssim(i, ref) for i in imgs])),
+                                     "render_s": statistics.median(secs), "labels_s": labels_s}
+    return rows, {"floor_db": floor, "ref": f"{ref_renders} x {ref_spp} spp ldsampler"}
+
+
+def cycles_runs(scene: pipeline.Scene, python: Path, repeats: int, ref_renders: int, ref_spp: int) -> tuple[dict, dict]:
+    with tempfile.TemporaryDirectory(prefix="cycles-") as tmp:
+        tmp = Path(tmp)
+        export_scene(scene, tmp / "scene.npz")
+        jobs = [{"name": f"ref{k}", "spp": ref_spp, "denoise": False, "seed": 10_000 + k} for k in range(ref_renders)]
+        for name, spp, den in CYCLES:
+            jobs += [{"name": f"{name.replace(' ', '_')}_{spp}_{k}", "spp": spp, "denoise": den, "seed": k}
+                     for k in range(repeats)]
+        (tmp / "jobs.json").write_text(json.dumps(jobs))
+        r = subprocess.run([str(python), str(REPO / "benchmarks" / "cycles_render.py"), str(tmp / "scene.npz"),
+                            str(tmp / "jobs.json"), str(tmp / "out")], capture_output=True, text=True, check=False)
+        if r.returncode != 0:
+            raise RuntimeError(f"cycles_render.py failed:\n{r.stderr[-3000:]}")
+        times = json.loads((tmp / "out" / "times.json").read_text())
+        refs = [np.load(tmp / "out" / f"ref{k}.npy") for k in range(ref_renders)]
+        h = ref_renders // 2
+        ref = srgb8(np.mean(refs, axis=0))
+        floor = psnr(srgb8(np.mean(refs[:h], axis=0)), srgb8(np.mean(refs[h:], axis=0)))
+        rows = {}
+        for name, spp, _ in CYCLES:
+            keys = [f"{name.replace(' ', '_')}_{spp}_{k}" for k in range(repeats)]
+            imgs = [srgb8(np.load(tmp / "out" / f"{k}.npy")) for k in keys]
+            rows[(name, spp)] = {"renderer": "cycles", "spp": spp, "psnr": float(np.mean([psnr(i, ref) for i in imgs])),
+                                 "ssim": float(np.mean([ssim(i, ref) for i in imgs])),
+                                 "render_s": statistics.median(times[k] for k in keys), "labels_s": 0.0}
+        return rows, {"floor_db": floor, "ref": f"{ref_renders} x {ref_spp} spp raw"}
+
+
+def frontier(points: list[tuple[float, float, str]]) -> list[tuple[float, float, str]]:
+    """(seconds, PSNR, label) points that no faster point beats in PSNR, fastest first."""
+    out: list[tuple[float, float, str]] = []
+    for p in sorted(points):
+        if not out or p[1] > out[-1][1]:
+            out.append(p)
+    return out
+
+
+def time_for(front: list[tuple[float, float, str]], db: float) -> float | None:
+    """Seconds a frontier needs to reach ``db`` (log-linear between its points), None if never."""
+    if not front or front[-1][1] < db:
+        return None
+    if front[0][1] >= db:
+        return front[0][0]
+    for (t0, q0, _), (t1, q1, _) in itertools.pairwise(front):
+        if q1 >= db:
+            return float(np.exp(np.log(t0) + (db - q0) / (q1 - q0) * (np.log(t1) - np.log(t0))))
+    return None
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenes", type=int, default=2)
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--height", type=int, default=480)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--ref-renders", type=int, default=6)
+    ap.add_argument("--ref-spp", type=int, default=512)
+    ap.add_argument("--cycles-ref-renders", type=int, default=4)
+    ap.add_argument("--cycles-python", type=Path, default=REPO / ".venv-cycles" / "bin" / "python")
+    ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "datagen_quality")
+    a = ap.parse_args()
+    if a.ref_renders < 2 or a.cycles_ref_renders < 2:
+        ap.error("--ref-renders and --cycles-ref-renders must be >= 2 (the halves give a reference's noise floor)")
+    cycles = a.cycles_python.is_file()
+    if not cycles:
+        print(f"{a.cycles_python} not found: the Cycles rows are skipped (install: python3.11 -m venv .venv-cycles "
+              f"&& .venv-cycles/bin/pip install bpy==5.0.1)")
+    cfg = scene_config(a.width, a.height)
+    obj_set = resolve("builtin")
+    per_scene, refs = [], []
+    for s in range(a.scenes):
+        job = pipeline.SceneJob(str(REPO / "out" / "datagen_quality"), "test", s, 100, cfg, str(obj_set.models_dir),
+                                tuple(obj_set.obj_ids), flat_shading=True, threads=os.cpu_count() or 1)
+        scene = pipeline.setup_scene(job)
+        rows, ref_m = mitsuba_runs(scene, a.repeats, a.ref_renders, a.ref_spp)
+        ref_c = None
+        if cycles:
+            rc, ref_c = cycles_runs(scene, a.cycles_python, a.repeats, a.cycles_ref_renders, a.ref_spp)
+            rows |= rc
+        per_scene.append(rows)
+        refs.append({"mitsuba": ref_m, "cycles": ref_c})
+        print(f"scene {s}: Mitsuba reference floor {ref_m['floor_db']:.1f} dB"
+              + (f", Cycles {ref_c['floor_db']:.1f} dB" if ref_c else ""), flush=True)
+    keys = list(per_scene[0])
+    mean = {k: {f: (float(np.mean([r[k][f] for r in per_scene])) if f != "renderer" else per_scene[0][k][f])
+                for f in per_scene[0][k]} for k in keys}
+    lines = ["# Datagen quality per second (benchmarks/datagen_quality.py)", "",
+             f"{a.scenes} scenes (configs/datagen/default.yaml, 10 built-in parts, closed room), "
+             f"{a.width} x {a.height}, {os.cpu_count()} CPU cores; means over scenes, seconds the median of "
+             f"{a.repeats} renders. Each renderer against its own reference; reference noise floors (PSNR "
+             "between its halves): " + "; ".join(
+                 f"scene {i}: Mitsuba {r['mitsuba']['floor_db']:.1f} dB ({r['mitsuba']['ref']})"
+                 + (f", Cycles {r['cycles']['floor_db']:.1f} dB ({r['cycles']['ref']})" if r["cycles"] else "")
+                 for i, r in enumerate(refs)), "",
+             "| configuration | spp (taken) | PSNR dB | SSIM | s render | s with labels |", "|---|---|---|---|---|---|"]
+    for (name, spp), m in mean.items():
+        lines.append(f"| {name} | {spp} ({m['spp']:.0f}) | {m['psnr']:.2f} | {m['ssim']:.3f} | {m['render_s']:.2f} | "
+                     f"{m['render_s'] + m['labels_s']:.2f} |")
+    fronts = {}
+    for ren in ("mitsuba", "cycles"):
+        pts = [(m["render_s"] + m["labels_s"], m["psnr"], f"{n} {spp}") for (n, spp), m in mean.items()
+               if m["renderer"] == ren]
+        if pts:
+            fronts[ren] = frontier(pts)
+            lines += ["", f"Frontier of {ren} (s per image{' with labels' if ren == 'mitsuba' else ''}, PSNR): "
+                      + ", ".join(f"{lab} {t:.2f} s {q:.1f} dB" for t, q, lab in fronts[ren])]
+    if "cycles" in fronts:
+        lines += ["", "| Cycles point | Cycles s | Mitsuba s for the same PSNR | ratio |", "|---|---|---|---|"]
+        for t, q, lab in fronts["cycles"]:
+            tm = time_for(fronts["mitsuba"], q)
+            lines.append(f"| {lab} ({q:.1f} dB) | {t:.2f} | {'-' if tm is None else f'{tm:.2f}'} | "
+                         f"{'not reached' if tm is None else f'{t / tm:.2f}x'} |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    write_text(a.out.with_suffix(".md"), text)
+    write_text(a.out.with_suffix(".json"), json.dumps({"scenes": per_scene and [
+        {f"{n} {spp}": v for (n, spp), v in r.items()} for r in per_scene], "references": refs}, indent=1) + "\n")
+    print(f"wrote {a.out.with_suffix('.md')} and {a.out.with_suffix('.json')}")
+
+
+if __name__ == "__main__":
+    main()
