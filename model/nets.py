@@ -441,8 +441,7 @@ class KeypointNet(nn.Module):
       (``detach_sigma=True``), unconstrained, zero bias (sigma = 1 at the start). The NLL's
       gradient w.r.t. xi, ``28 - exp(-xi) ||e||^2``, is orders larger than the keypoints'
       early in training; through a shared trunk it swamps Adam's step sizes and the
-      keypoints stop learning (measured: 64 crops, 100 steps, error stuck at 13 px, sigma
-      oscillating 1-200). Detached, the trunk learns the keypoints and the head learns
+      keypoints stop learning (measured: benchmarks/README.md, "model/nets.py"). Detached, the trunk learns the keypoints and the head learns
       their uncertainty from the same features, still without labels.
 
     ``forward`` returns ``(keypoints (B, 3, 14, 2) px, log_sigma (B, 3))``; keypoints in crop

@@ -8,7 +8,7 @@ cell defaults to 1 mm (16x less work) with the decimation target scaled by
 (cell / 0.25)^2 so that the final vertex density matches BOP's.
 
 The resampling's memory grows with the grid (bounding box / cell)^3 and, on some inputs,
-without bound (built-in part 6 as manifold3d 4.0.0 makes it: past 24 GB at a 1 mm cell):
+without bound (measured: benchmarks/README.md, "datagen/objects/remesh.py"):
 :func:`remesh_for_eval_limited` estimates the grid first and runs the filters in a child
 process under a memory limit (:mod:`prima6d_common.limits`).
 """
