@@ -13,7 +13,8 @@ textures, area lights), 10 built-in parts, 640 x 480, one camera each. Per scene
    halves (the full reference is ~3 dB cleaner than that);
 2. Mitsuba raw at 8/16/32/64 spp with each sampler (independent, stratified, multijitter,
    ldsampler, orthogonal; the samples actually taken are shown, since some round), and
-   denoised (OIDN on colour + albedo + normal, ``render.denoise``) at 4/8/16 spp;
+   denoised (OIDN on colour + albedo + normal, ``render.denoise``; filter quality high and
+   fast) at 4/8/16/32/64 spp with the independent and the low-discrepancy sampler;
 3. Cycles (a separate venv with bpy, benchmarks/cycles_render.py; skipped with one line
    when it is missing) at 16/64 spp raw and with its OIDN denoiser (albedo + normal), no
    adaptive sampling, its default light clamping, the same path length;
@@ -56,7 +57,9 @@ from evaluation.bop.atomic import write_text  # noqa: E402
 
 SAMPLERS = ("independent", "stratified", "multijitter", "ldsampler", "orthogonal")
 RAW_SPP = (8, 16, 32, 64)
-DENOISED_SPP = (4, 8, 16)
+DENOISED_SPP = (4, 8, 16, 32, 64)
+DENOISED_SAMPLERS = ("independent", "ldsampler")
+QUALITIES = ("high", "fast")
 CYCLES = (("cycles raw", 16, False), ("cycles raw", 64, False), ("cycles denoised", 4, True),
           ("cycles denoised", 16, True), ("cycles denoised", 64, True))
 
@@ -123,10 +126,10 @@ def export_scene(scene: pipeline.Scene, path: Path) -> None:
     np.savez(path, meta=json.dumps(meta), **arrays)
 
 
-def mitsuba_renderer(scene: pipeline.Scene, sampler: str, denoise: bool) -> MitsubaRenderer:
+def mitsuba_renderer(scene: pipeline.Scene, sampler: str, denoise: bool, quality: str = "high") -> MitsubaRenderer:
     cfg = scene.job.cfg
-    r = MitsubaRenderer(scene.width, scene.height, scene.K, 1, cfg.render.max_depth, cfg.render.variant,
-                        scene.job.flat_shading, cfg.render.rr_depth, sampler, denoise)
+    r = MitsubaRenderer(scene.width, scene.height, scene.K, 4, cfg.render.max_depth, cfg.render.variant,
+                        scene.job.flat_shading, cfg.render.rr_depth, sampler, denoise, quality)
     models = pipeline.load_models(scene.job.models_dir, scene.job.obj_ids)
     r.build(scene.spec, {i: models[i][:3] for i in scene.job.obj_ids}, cfg.room.floor_size,
             cfg.room.wall_height, cfg.room.walls)
@@ -150,24 +153,24 @@ def mitsuba_runs(scene: pipeline.Scene, repeats: int, ref_renders: int, ref_spp:
     floor = psnr(srgb8(np.mean(refs[:h], axis=0)), srgb8(np.mean(refs[h:], axis=0)))
     (_, labels_s) = min((timed(pipeline.render_labels, scene, 0) for _ in range(3)), key=lambda x: x[1])
     rows = {}
-    for sampler in SAMPLERS:
-        for denoise, spps in ((False, RAW_SPP), (True, DENOISED_SPP)):
-            if denoise and sampler not in ("independent", "ldsampler", "multijitter"):
-                continue
-            r = mitsuba_renderer(scene, sampler, denoise)
-            for spp in spps:
-                r.spp = spp
-                r.render(R, t, 99)  # warm-up: Dr.Jit compiles the kernels of a new configuration once
-                imgs, secs = [], []
-                for k in range(repeats):
-                    img, dt = timed(r.render, R, t, k)
-                    imgs.append(img)
-                    secs.append(dt)
-                taken = int(r._scene.sensors()[0].sampler().sample_count())
-                name = f"mitsuba {'denoised' if denoise else 'raw'} {sampler}"
-                rows[(name, spp)] = {"renderer": "mitsuba", "spp": taken, "psnr": float(np.mean([psnr(i, ref) for i in imgs])),
-                                     "ssim": float(np.mean([ssim(i, ref) for i in imgs])),
-                                     "render_s": statistics.median(secs), "labels_s": labels_s}
+    variants = [(s, False, "high", RAW_SPP) for s in SAMPLERS]
+    variants += [(s, True, q, DENOISED_SPP) for s in DENOISED_SAMPLERS for q in QUALITIES]
+    for sampler, denoise, quality, spps in variants:
+        r = mitsuba_renderer(scene, sampler, denoise, quality)
+        for spp in spps:
+            r.spp = spp
+            r.render(R, t, 99)  # warm-up: Dr.Jit compiles the kernels of a new configuration once
+            imgs, secs = [], []
+            for k in range(repeats):
+                img, dt = timed(r.render, R, t, k)
+                imgs.append(img)
+                secs.append(dt)
+            taken = int(r._scene.sensors()[0].sampler().sample_count())
+            name = f"mitsuba {f'denoised ({quality})' if denoise else 'raw'} {sampler}"
+            rows[(name, spp)] = {"renderer": "mitsuba", "spp": taken,
+                                 "psnr": float(np.mean([psnr(i, ref) for i in imgs])),
+                                 "ssim": float(np.mean([ssim(i, ref) for i in imgs])),
+                                 "render_s": statistics.median(secs), "labels_s": labels_s}
     return rows, {"floor_db": floor, "ref": f"{ref_renders} x {ref_spp} spp ldsampler"}
 
 

@@ -86,6 +86,7 @@ class RenderConfig(StrictConfig):
     # square (orthogonal: of a prime), ldsampler to a power of two
     sampler: Literal["independent", "stratified", "multijitter", "ldsampler", "orthogonal"] = "independent"
     denoise: bool | Literal["auto"] = False  # OIDN on colour + albedo + normal (datagen.denoise)
+    denoise_quality: Literal["high", "balanced", "fast"] = "high"  # OIDN's filter quality
     max_depth: int = Field(6, ge=1)  # path length; a closed room keeps every path bouncing to it
     rr_depth: int = Field(5, ge=1)  # Russian roulette from this depth (Mitsuba's default 5; 2 is ~1.7x faster)
     variant: str = "auto"  # auto: cuda_ad_rgb on a GPU, llvm_ad_rgb with libLLVM, else scalar_rgb

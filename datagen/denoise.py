@@ -27,11 +27,12 @@ class DenoiserError(UserError):
     """The denoiser is missing or failed, and ``render.denoise`` is ``true``."""
 
 
-def load(mode: bool | str) -> Callable[[np.ndarray], np.ndarray] | None:
+def load(mode: bool | str, quality: str = "high") -> Callable[[np.ndarray], np.ndarray] | None:
     """The denoiser of a ``render.denoise`` setting.
 
     Args:
         mode: ``True``, ``False`` or ``"auto"``.
+        quality: OIDN's filter quality, ``high``, ``balanced`` or ``fast`` (``render.denoise_quality``).
 
     Returns:
         None for ``False`` (or ``auto`` without the package), else a function of an
@@ -52,6 +53,8 @@ def load(mode: bool | str) -> Callable[[np.ndarray], np.ndarray] | None:
               file=sys.stderr)
         return None
     state = {"failed": False}
+    q = {"high": mitsuba_oidn.Quality.High, "balanced": mitsuba_oidn.Quality.Balanced,
+         "fast": mitsuba_oidn.Quality.Fast}[quality]
 
     def denoise(img: np.ndarray) -> np.ndarray:
         color = np.ascontiguousarray(img[..., :3], np.float32)
@@ -59,7 +62,8 @@ def load(mode: bool | str) -> Callable[[np.ndarray], np.ndarray] | None:
             return color
         try:
             out = mitsuba_oidn.denoise(color, albedo=np.ascontiguousarray(img[..., 3:6], np.float32),
-                                       normal=np.ascontiguousarray(img[..., 6:9], np.float32), hdr=True)
+                                       normal=np.ascontiguousarray(img[..., 6:9], np.float32), hdr=True,
+                                       quality=q)
         except RuntimeError as e:
             if mode is True:
                 raise DenoiserError(f"render.denoise: the denoiser failed: {e}") from None

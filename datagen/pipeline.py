@@ -217,11 +217,12 @@ def setup_scene(job: SceneJob) -> Scene:
         set_threads(job.threads)
     models = load_models(job.models_dir, job.obj_ids)
     rc = cfg.render
-    key = (f"render:{w}x{h}:{rc.spp}:{rc.max_depth}:{rc.rr_depth}:{rc.sampler}:{rc.denoise}:{job.flat_shading}:"
+    key = (f"render:{w}x{h}:{rc.spp}:{rc.max_depth}:{rc.rr_depth}:{rc.sampler}:{rc.denoise}:"
+           f"{rc.denoise_quality}:{job.flat_shading}:"
            f"{K.tobytes().hex()}")
     if key not in _STATE:  # renderer, labeler, the Scene that holds them
         _STATE[key] = [MitsubaRenderer(w, h, K, rc.spp, rc.max_depth, rc.variant, job.flat_shading,
-                                       rc.rr_depth, rc.sampler, rc.denoise), Labeler(w, h), None]
+                                       rc.rr_depth, rc.sampler, rc.denoise, rc.denoise_quality), Labeler(w, h), None]
     slot = _STATE[key]
     pbr, labeler = slot[0], slot[1]
     rng = np.random.default_rng([job.seed, job.scene_id])

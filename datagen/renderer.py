@@ -118,18 +118,19 @@ class MitsubaRenderer:
         sampler: Mitsuba sampler plugin (``independent``, ``stratified``, ``multijitter``,
             ``ldsampler``, ``orthogonal``).
         denoise: ``render.denoise`` (``True``, ``False`` or ``"auto"``, :mod:`datagen.denoise`).
+        denoise_quality: OIDN's filter quality (``high``, ``balanced``, ``fast``).
     """
 
     def __init__(self, width: int, height: int, K: np.ndarray, spp: int, max_depth: int = 6,
                  variant: str = "auto", face_normals: bool = True, rr_depth: int = 5,
-                 sampler: str = "independent", denoise: bool | str = False) -> None:
+                 sampler: str = "independent", denoise: bool | str = False, denoise_quality: str = "high") -> None:
         from . import denoise as dn
 
         select_variant(variant)
         self.width, self.height, self.K = int(width), int(height), np.asarray(K, float)
         self.spp, self.max_depth, self.face_normals = int(spp), int(max_depth), face_normals
         self.rr_depth, self.sampler = int(rr_depth), sampler
-        self._denoise = dn.load(denoise)
+        self._denoise = dn.load(denoise, denoise_quality)
         self._dir = tempfile.TemporaryDirectory(prefix="prima6d-mi-")
         self._model_files: dict[int, Path] = {}
         self._scene = None

@@ -78,6 +78,7 @@ def _fake_oidn(tmp_path: Path, body: str) -> dict[str, str]:
 @pytest.mark.parametrize("case", ["missing", "failing"])
 def test_a_missing_or_failing_denoiser(tmp_path, case):
     body = ('raise ImportError("simulated: no OIDN library")\n' if case == "missing" else
+            'class Quality:\n    High = Balanced = Fast = 0\n\n\n'
             'def denoise(*a, **k):\n    raise RuntimeError("simulated: OIDN device failed")\n')
     env = _fake_oidn(tmp_path, body)
     common = ["--objects", "builtin", "--obj-ids", "1", "--config", TINY, "--set", "camera.width=48",
@@ -103,3 +104,10 @@ def test_unknown_render_option_is_one_line(tmp_path):
     assert r.returncode == 2 and "render.denoiser" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     r = run("datagen", "render", "--dataset", tmp_path / "x", "--config", TINY, "--set", "render.sampler=sobol")
     assert r.returncode == 2 and "render.sampler" in r.stderr
+
+
+def test_fast_filter_quality_also_denoises(images):
+    fast = pipeline.render_image(_scene(spp=4, denoise=True, denoise_quality="fast"), 0).rgb
+    ref = images["ref"].rgb
+    assert _psnr(fast, ref) > _psnr(images["raw"].rgb, ref) + 3.0
+    assert not np.array_equal(fast, images["denoised"].rgb)  # another filter than "high"
