@@ -142,17 +142,7 @@ class DatagenConfig(StrictConfig):
 
 
 def load_config(path: str | Path | None, **overrides: object) -> DatagenConfig:
-    """Read and validate a datagen YAML config.
-
-    Args:
-        path: the YAML file; None for the defaults.
-        **overrides: dotted overrides applied to the file's values before validation, such as
-            ``{"render.spp": 16}``; None values are skipped.
-
-    Returns:
-        The validated config.
-
-    Raises:
-        ConfigError: (a ValueError) in one line naming the file and the field.
-    """
+    """A datagen config: :func:`prima6d_common.config.load_yaml` of :class:`DatagenConfig`
+    (``path`` None for the defaults; dotted ``overrides`` such as ``{"render.spp": 16}``;
+    ConfigError in one line naming the file and the field)."""
     return load_yaml(DatagenConfig, path, **overrides)

@@ -71,17 +71,7 @@ class DemoConfig(StrictConfig):
 
 
 def load_config(path: str | Path | None, **overrides: object) -> DemoConfig:
-    """Read and validate a demo YAML config.
-
-    Args:
-        path: the YAML file; None for the defaults.
-        **overrides: dotted overrides applied to the file's values before validation, such as
-            ``{"model.epochs": 2}``; None values are skipped.
-
-    Returns:
-        The validated config.
-
-    Raises:
-        ConfigError: (a ValueError) in one line naming the file and the field.
-    """
+    """A demo config: :func:`prima6d_common.config.load_yaml` of :class:`DemoConfig`
+    (``path`` None for the defaults; dotted ``overrides`` such as ``{"model.epochs": 2}``;
+    ConfigError in one line naming the file and the field)."""
     return load_yaml(DemoConfig, path, **overrides)
