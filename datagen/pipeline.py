@@ -456,7 +456,7 @@ def plan(out: Path, split: str, n_scenes: int, resume: bool,
     done = complete_scenes(split_dir)
     if done and not resume:
         raise FileExistsError(f"{split_dir} already has {len(done)} complete scenes: pass --resume "
-                              f"to continue, or choose another --out")
+                              f"to continue, or choose another --dataset")
     if split_dir.is_dir():
         for p in split_dir.glob(".*.tmp"):
             shutil.rmtree(p, ignore_errors=True)  # unfinished scenes of a killed run

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from evaluation.geometry.primitive import SIGMA_ICP, SIGMA_O
-from prima6d_common.cli import parse_obj_ids, parse_sets, renamed, run
+from prima6d_common.cli import OptionError, parse_obj_ids, parse_sets, renamed, run
 from prima6d_common.config import ConfigError
 from prima6d_common.progress import progress
 
@@ -20,8 +20,9 @@ app = typer.Typer(help="PrimA6D++ pose network: training and inference.",
 DatasetOpt = Annotated[Path | None, typer.Option("--dataset", help="BOP dataset folder (required).",
                                                   show_default=False)]
 OldDataOpt = Annotated[Path | None, typer.Option("--data", hidden=True, help="Old name of --dataset.")]
-RunOpt = Annotated[Path | None, typer.Option("--run", help="Run folder (weights, checkpoints, logs) (required).",
-                                             show_default=False)]
+# --run-dir: the same option under torchrun, whose own parser takes --run for its --run-path
+RunOpt = Annotated[Path | None, typer.Option("--run", "--run-dir", help="Run folder (weights, checkpoints, logs) "
+                                             "(required; --run-dir under torchrun).", show_default=False)]
 ObjIdsOpt = Annotated[list[str] | None, typer.Option("--obj-ids", metavar="IDS", help="Object ids: 10,5 or repeated "
                                                      "(default: all).")]
 OldObjectsOpt = Annotated[str | None, typer.Option("--objects", hidden=True, help="Old name of --obj-ids.")]
@@ -131,10 +132,10 @@ def predict(
     data = renamed(dataset, old_data, "--dataset", "--data", required=True)
     weights = renamed(run_dir, old_weights, "--run", "--weights", required=True)
     if out is None:
-        raise typer.BadParameter("missing (a required option)", param_hint="--out")
+        raise OptionError("--out", "missing (a required option)")
     ids = parse_obj_ids(renamed(obj_ids, old_objects, "--obj-ids", "--objects"))
     if detections not in ("segnet", "gt"):
-        raise typer.BadParameter("segnet or gt", param_hint="--detections")
+        raise OptionError("--detections", f"{detections!r}: expected segnet or gt")
     with progress(TextColumn("[bold]images"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   name="images") as prog:
         task = prog.add_task("", total=None)

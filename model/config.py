@@ -63,7 +63,7 @@ class DataConfig(StrictConfig):
     min_px: int = Field(64, ge=1)  # visible pixels, likewise
     augment: Path | None = Path("configs/augment/default.yaml")  # null = no augmentation
     workers: int = Field(0, ge=0)  # DataLoader worker processes
-    # Where crops come from: "dataset" (the BOP split of --data: rendered, or real after
+    # Where crops come from: "dataset" (the BOP split of --dataset: rendered, or real after
     # `datagen primitives`), "online" (rendered on the fly, see OnlineConfig) or "mix"
     # (a fraction `mix` of every batch online, the rest from the dataset).
     source: Literal["dataset", "online", "mix"] = "dataset"

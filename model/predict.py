@@ -117,7 +117,7 @@ def load_pose_nets(run: str | Path, obj_ids: list[int] | None = None, device: to
     run = Path(run)
     meta_path = run / "run.json"
     if not meta_path.is_file():
-        raise FileNotFoundError(f"{meta_path}: not a training run folder (made by `model train --out`)")
+        raise FileNotFoundError(f"{meta_path}: not a training run folder (made by `model train --run`)")
     meta = json.loads(meta_path.read_text())
     ids = [int(k) for k in meta["objects"]] if obj_ids is None else obj_ids
     nets = {}

@@ -1,6 +1,6 @@
 """Training: one PrimA6D++ pose network per object and one segmentation network per dataset.
 
-Run folder (``--out RUN``)::
+Run folder (``--run RUN``)::
 
     RUN/run.json                  dataset, split, objects (id, diameter), config
     RUN/obj_OBJID/last.pt         checkpoint after the last finished epoch (resume)
@@ -185,11 +185,11 @@ def init_run(run: Path, dataset: Path, split: str, obj_ids: list[int], cfg: Mode
         old = json.loads(path.read_text())
         if not resume:
             raise FileExistsError(f"{path}: a run is already there; pass --resume to continue it "
-                                  f"or choose another --out")
+                                  f"or choose another --run")
         for key in ("dataset", "split", "objects", "config"):
             if _comparable(old.get(key)) != _comparable(meta[key]):
                 raise RunMismatchError(f"{path}: field '{key}' differs from this command's; "
-                                       f"use another --out for a different training")
+                                       f"use another --run for a different training")
         return old
     run.mkdir(parents=True, exist_ok=True)
     write_json(path, meta)

@@ -42,6 +42,19 @@ def run(app: Callable[..., object], prog: str, extra: tuple[type[BaseException],
 REMOVED_IN = "0.2"
 
 
+class OptionError(UserError):
+    """A wrong command-line option: one line ``PROG: error: OPTION: message``, exit 2.
+
+    Args:
+        option: the option's name, e.g. ``--obj-ids``.
+        message: what is wrong with it.
+    """
+
+    def __init__(self, option: str, message: str) -> None:
+        super().__init__(f"{option}: {message}")
+        self.option = option
+
+
 
 
 def renamed(new_value: object, old_value: object, new: str, old: str, *, required: bool = False) -> object:
@@ -59,19 +72,16 @@ def renamed(new_value: object, old_value: object, new: str, old: str, *, require
         stderr), else ``new_value``.
 
     Raises:
-        typer.BadParameter: both spellings were given, or neither while ``required``.
+        OptionError: both spellings were given, or neither while ``required``.
     """
-    import typer
-
     if old_value is not None and old_value != []:
         if new_value is not None and new_value != []:
-            raise typer.BadParameter(f"given as both {new} and {old}; {old} is the old name of {new}",
-                                     param_hint=new)
+            raise OptionError(new, f"given as both {new} and {old}; {old} is the old name of {new}")
         print(f"{_PROG}: warning: {old} is deprecated and will be removed in {REMOVED_IN}; use {new}",
               file=sys.stderr)
         return old_value
     if required and (new_value is None or new_value == []):
-        raise typer.BadParameter("missing (a required option)", param_hint=new)
+        raise OptionError(new, "missing (a required option)")
     return new_value
 
 
@@ -87,10 +97,8 @@ def parse_obj_ids(items: list[str] | str | None, option: str = "--obj-ids") -> l
         The ids in the order given, duplicates dropped; None for every object.
 
     Raises:
-        typer.BadParameter: an item is not a positive integer.
+        OptionError: an item is not a positive integer.
     """
-    import typer
-
     if items is None:
         return None
     parts = [p.strip() for item in ([items] if isinstance(items, str) else items) for p in item.split(",")]
@@ -100,7 +108,7 @@ def parse_obj_ids(items: list[str] | str | None, option: str = "--obj-ids") -> l
     ids: list[int] = []
     for p in parts:
         if not (p.isascii() and p.isdigit()) or int(p) < 1:
-            raise typer.BadParameter(f"{p!r} is not an object id (expected ids >= 1, e.g. 10,5)", param_hint=option)
+            raise OptionError(option, f"{p!r} is not an object id (expected ids >= 1, e.g. 10,5)")
         if int(p) not in ids:
             ids.append(int(p))
     return ids
@@ -117,18 +125,17 @@ def parse_sets(items: list[str] | None) -> dict[str, object]:
         ``{dotted key: value}``, for the configs' ``load_config(path, **overrides)``.
 
     Raises:
-        typer.BadParameter: an item without ``=`` or with an empty key, or an invalid YAML value.
+        OptionError: an item without ``=`` or with an empty key, or an invalid YAML value.
     """
-    import typer
     import yaml
 
     out: dict[str, object] = {}
     for item in items or []:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
-            raise typer.BadParameter(f"{item!r}: expected KEY=VALUE, e.g. train.epochs=2", param_hint="--set")
+            raise OptionError("--set", f"{item!r}: expected KEY=VALUE, e.g. train.epochs=2")
         try:
             out[key.strip()] = yaml.safe_load(value)
         except yaml.YAMLError:
-            raise typer.BadParameter(f"{item!r}: the value is not valid YAML", param_hint="--set") from None
+            raise OptionError("--set", f"{item!r}: the value is not valid YAML") from None
     return out

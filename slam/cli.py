@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-from prima6d_common.cli import parse_sets, renamed, run
+from prima6d_common.cli import OptionError, parse_sets, renamed, run
 from prima6d_common.progress import progress
 
 from .config import ConfigError
@@ -88,7 +88,7 @@ def refine(
     data = renamed(dataset, old_data, "--dataset", "--data", required=True)
     for value, name in ((results, "--results"), (out, "--out")):
         if value is None:
-            raise typer.BadParameter("missing (a required option)", param_hint=name)
+            raise OptionError(name, "missing (a required option)")
     if mode not in (None, "isam2", "batch"):
         raise typer.BadParameter(f"{mode!r}: expected isam2 or batch", param_hint="--mode")
     if robust not in (None, "none", "huber", "cauchy"):

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 import typer
 
+from prima6d_common.cli import OptionError
 from tests.cli import run
 
 REPO = Path(__file__).resolve().parents[1]
@@ -60,6 +61,11 @@ def _options(cmd) -> tuple[set[str], dict[str, str]]:
 
 
 COMMANDS = _commands()
+#: Subcommands that name their tool alone ("train" is model's, "refine" slam's, ...).
+UNIQUE_SUBCOMMANDS = {
+    sub: progs[0] for sub, progs in
+    {p[1]: [q[0] for q in COMMANDS if len(q) == 2 and q[1] == p[1]] for p in COMMANDS if len(p) == 2}.items()
+    if len(progs) == 1 and sub not in ("objects", "info")}
 #: The deprecated spellings and their new names, per command (introspected from the CLIs).
 DEPRECATED = {path: _options(cmd)[1] for path, cmd in COMMANDS.items() if _options(cmd)[1]}
 
@@ -164,6 +170,14 @@ def _invocations_in_python(src: str) -> list[tuple[int, tuple[str, ...], list[st
                 words.append(getattr(it.args[0], "value", None))
             else:
                 words.append(None)
+        first = next((w for w in words if w is not None), None)
+        if isinstance(node, ast.Call) and first in UNIQUE_SUBCOMMANDS and any(
+                w and w.startswith("--") for w in words):
+            # a test's helper that puts the tool in front: _cli("train", ...), _slam(mp, capsys, "refine", ...)
+            k = words.index(first)
+            found.append((node.lineno, (UNIQUE_SUBCOMMANDS[first], first),
+                          [r.split("=", 1)[0] for r in words[k + 1:] if r and r.startswith("--")]))
+            continue
         for i, w in enumerate(words):
             if w is None or Path(w).name not in PROGS:
                 continue
@@ -201,10 +215,14 @@ def test_scanner_finds_invocations():
                                           (7, ("slam", "refine"), ["--dataset"])]
     src = ('run("model", "predict", "--data", d)\n'
            'x = (console_script("slam"), "refine", "--dataset", d)\n'
-           'y = ["evaluate", "--metric", "bop"]\n')
+           'y = ["evaluate", "--metric", "bop"]\n'
+           '_cli("train", "--out", r)\n'
+           '_slam(mp, capsys, "simulate", "--objects", 3)\n')
     assert _invocations_in_python(src) == [(1, ("model", "predict"), ["--data"]),
                                            (2, ("slam", "refine"), ["--dataset"]),
-                                           (3, ("evaluate",), ["--metric"])]
+                                           (3, ("evaluate",), ["--metric"]),
+                                           (4, ("model", "train"), ["--out"]),
+                                           (5, ("slam", "simulate"), ["--objects"])]
 
 
 def test_nothing_shipped_uses_an_old_spelling():
@@ -262,15 +280,15 @@ def test_old_spellings_still_work_with_one_line(tmp_path):
 
 def test_new_and_old_spelling_together_is_an_error(tmp_path):
     r = run("slam", "refine", "--dataset", tmp_path, "--data", tmp_path, "--results", "x.csv", "--out", "y.csv")
-    assert r.returncode == 2 and "given as both --dataset and --data" in r.stderr, r.stderr
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "slam: error: --dataset: given as both --dataset and --data" in r.stderr
 
 
 def test_required_options_are_named_when_missing():
     for argv, opt in ((("model", "train"), "--dataset"), (("datagen", "render"), "--dataset"),
                       (("slam", "refine"), "--dataset")):
         r = run(*argv)
-        assert r.returncode == 2 and opt in r.stderr and "missing" in r.stderr, (argv, r.stderr)
-        assert "Traceback" not in r.stderr
+        assert r.returncode == 2 and r.stderr.strip() == f"{argv[0]}: error: {opt}: missing (a required option)"
 
 
 def test_help_shows_only_the_new_names():
@@ -296,9 +314,9 @@ def test_parse_obj_ids(items, ids):
 def test_parse_obj_ids_rejects(items):
     from prima6d_common.cli import parse_obj_ids
 
-    with pytest.raises(typer.BadParameter) as e:
+    with pytest.raises(OptionError) as e:
         parse_obj_ids(items)
-    assert e.value.param_hint == "--obj-ids"
+    assert e.value.option == "--obj-ids" and str(e.value).startswith("--obj-ids: ")
 
 
 def test_parse_sets():
@@ -307,9 +325,9 @@ def test_parse_sets():
     assert parse_sets(["train.epochs=3", "objects=[10, 5]", "name=a=b", "x.y= 0.5"]) == {
         "train.epochs": 3, "objects": [10, 5], "name": "a=b", "x.y": 0.5}
     for bad in ("epochs", "=3", "a=[1,"):
-        with pytest.raises(typer.BadParameter) as e:
+        with pytest.raises(OptionError) as e:
             parse_sets([bad])
-        assert e.value.param_hint == "--set"
+        assert e.value.option == "--set"
 
 
 def test_set_overrides_reach_the_config(tmp_path):

@@ -31,8 +31,8 @@ def _cli(*args: str, check: bool = True) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def run_dir(crop_set, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("model-run") / "run"
-    _cli("train", "--data", str(crop_set), "--objects", IDS, "--config", str(TINY), "--epochs", "1",
-         "--out", str(out))
+    _cli("train", "--dataset", str(crop_set), "--obj-ids", IDS, "--config", str(TINY), "--epochs", "1",
+         "--run", str(out))
     return out
 
 
@@ -46,12 +46,12 @@ def test_train_writes_a_complete_run_folder(run_dir):
 
 
 def test_train_refuses_to_overwrite_and_resume_skips_complete_objects(crop_set, run_dir):
-    r = _cli("train", "--data", str(crop_set), "--objects", IDS, "--config", str(TINY), "--epochs", "1",
-             "--out", str(run_dir), check=False)
+    r = _cli("train", "--dataset", str(crop_set), "--obj-ids", IDS, "--config", str(TINY), "--epochs", "1",
+             "--run", str(run_dir), check=False)
     assert r.returncode == 2 and "--resume" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     before = (T.object_dir(run_dir, OBJ_IDS[0]) / "model.pt").stat().st_mtime_ns
-    _cli("train", "--data", str(crop_set), "--objects", IDS, "--config", str(TINY), "--epochs", "1",
-         "--out", str(run_dir), "--resume")
+    _cli("train", "--dataset", str(crop_set), "--obj-ids", IDS, "--config", str(TINY), "--epochs", "1",
+         "--run", str(run_dir), "--resume")
     assert (T.object_dir(run_dir, OBJ_IDS[0]) / "model.pt").stat().st_mtime_ns == before
 
 
@@ -99,7 +99,7 @@ def test_predict_writes_results_and_uncertainty_that_evaluation_reads(crop_set, 
     det = mode.split("-")[0]
     extra = ["--icp"] if mode.endswith("icp") else []
     # a tiny run is inaccurate: accept every axis so that estimates exist to check
-    r = _cli("predict", "--data", str(crop_set), "--split", "train_pbr", "--weights", str(run_dir),
+    r = _cli("predict", "--dataset", str(crop_set), "--split", "train_pbr", "--run", str(run_dir),
              "--out", str(out), "--detections", det, "--sigma-o", "1e9", "--sigma-icp", "1e9", *extra)
     ests = read_results(out)
     unc = read_uncertainty(uncertainty_path(out), ests)
@@ -122,10 +122,10 @@ def test_predict_writes_results_and_uncertainty_that_evaluation_reads(crop_set, 
 
 
 def test_predict_errors_are_one_line(crop_set, tmp_path):
-    r = _cli("predict", "--data", str(crop_set), "--split", "train_pbr", "--weights", str(tmp_path / "none"),
+    r = _cli("predict", "--dataset", str(crop_set), "--split", "train_pbr", "--run", str(tmp_path / "none"),
              "--out", str(tmp_path / "x_y-z.csv"), "--detections", "gt", check=False)
     assert r.returncode == 2 and "run.json" in r.stderr and len(r.stderr.strip().splitlines()) == 1
-    r = _cli("train", "--data", str(crop_set), "--objects", "77", "--config", str(TINY), "--out",
+    r = _cli("train", "--dataset", str(crop_set), "--obj-ids", "77", "--config", str(TINY), "--run",
              str(tmp_path / "r"), check=False)
     assert r.returncode == 2 and "77" in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
@@ -133,8 +133,8 @@ def test_predict_errors_are_one_line(crop_set, tmp_path):
 def test_torchrun_trains_with_distributed_data_parallel(crop_set, tmp_path):
     """Two CPU processes (gloo): each takes half of every batch; rank 0 writes the run."""
     out = tmp_path / "ddp"
-    r = run("torchrun", "--standalone", "--nproc_per_node", "2", "-m", "model.cli", "train", "--data", crop_set,
-            "--objects", "10", "--config", TINY, "--epochs", "1", "--no-segnet", "--out", out)
+    r = run("torchrun", "--standalone", "--nproc_per_node", "2", "-m", "model.cli", "train", "--dataset", crop_set,
+            "--obj-ids", "10", "--config", TINY, "--epochs", "1", "--no-segnet", "--run-dir", out)
     assert r.returncode == 0, r.stderr[-2000:]
     assert (T.object_dir(out, 10) / "model.pt").is_file()
     assert r.stdout.count("trained objects") == 1  # only rank 0 reports
