@@ -1,23 +1,26 @@
 """Image quality per second of datagen's path tracer (Mitsuba 3: samplers, raw and denoised)
 against Blender Cycles (what BlenderProc drives) on the same scenes.
 
-    python benchmarks/datagen_quality.py [--scenes 2] [--repeats 3] [--ref-renders 6 --ref-spp 512]
-        [--cycles-python .venv-cycles/bin/python] [--out benchmarks/results/datagen_quality]
+    python benchmarks/datagen_quality.py [--scenes 2] [--repeats 3] [--ref-renders 4 --ref-spp 256]
+        [--cycles-python .venv-cycles/bin/python] [--ref-dir out/datagen_quality/refs]
+        [--out benchmarks/results/datagen_quality]
+    python benchmarks/datagen_quality.py --report benchmarks/results/datagen_quality.json
 
 Scenes: datagen's own (configs/datagen/default.yaml: a closed room with procedural
 textures, area lights), 10 built-in parts, 640 x 480, one camera each. Per scene:
 
 1. the converged reference of each renderer: the mean of --ref-renders independent renders
    (other seeds) of --ref-spp samples (Mitsuba: ldsampler; Cycles: raw, no denoiser), in
-   linear RGB. Its own noise floor is reported as the PSNR between the means of its two
-   halves (the full reference is ~3 dB cleaner than that);
-2. Mitsuba raw at 8/16/32/64 spp with each sampler (independent, stratified, multijitter,
-   ldsampler, orthogonal; the samples actually taken are shown, since some round), and
-   denoised (OIDN on colour + albedo + normal, ``render.denoise``; filter quality high and
-   fast) at 4/8/16/32/64 spp with the independent and the low-discrepancy sampler;
+   linear RGB, cached in --ref-dir (a cached reference of another image size is refused in
+   one line, exit 2). Its own noise floor is reported as the PSNR between the means of its
+   two halves (the full reference is ~3 dB cleaner than that);
+2. Mitsuba with each sampler (independent, stratified, multijitter, ldsampler, orthogonal)
+   at the spp of SAMPLER_SPP (the samples actually taken are shown, since some round). Each
+   render is scored raw and, with the AOV pass of the same seed (datagen.denoise), denoised
+   at each OIDN filter quality (high, balanced, fast), as ``render.denoise`` does;
 3. Cycles (a separate venv with bpy, benchmarks/cycles_render.py; skipped with one line
-   when it is missing) at 16/64 spp raw and with its OIDN denoiser (albedo + normal), no
-   adaptive sampling, its default light clamping, the same path length;
+   when it is missing) at 16/64 spp raw and at 4/16/64 with its OIDN denoiser (albedo +
+   normal), no adaptive sampling, its default light clamping, the same path length;
    Mitsuba and Cycles alternate per scene, so both see the same machine load;
 4. PSNR (dB) and SSIM (scikit-image) of the sRGB 8-bit images against the renderer's own
    reference, and seconds per image: the median of --repeats renders of the built scene
@@ -28,7 +31,8 @@ textures, area lights), 10 built-in parts, 640 x 480, one camera each. Per scene
 
 Prints a table per configuration (mean over scenes), each renderer's quality-per-second
 frontier, and for each quality level on Cycles' frontier the time Mitsuba's frontier needs
-for it (the ratio at equal PSNR); writes OUT.md and OUT.json.
+for it (the ratio at equal PSNR), and the default config against raw independent 64 spp (the
+old default); writes OUT.md and OUT.json.
 """
 
 from __future__ import annotations
@@ -49,17 +53,21 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from datagen import pipeline  # noqa: E402
+from datagen import denoise, pipeline  # noqa: E402
 from datagen.config import load_config  # noqa: E402
 from datagen.objects.sets import resolve  # noqa: E402
 from datagen.renderer import MitsubaRenderer, quad_mesh, room_quads, srgb8  # noqa: E402
 from evaluation.bop.atomic import write_text  # noqa: E402
 
-SAMPLERS = ("independent", "stratified", "multijitter", "ldsampler", "orthogonal")
-RAW_SPP = (8, 16, 32, 64)
-DENOISED_SPP = (4, 8, 16, 32, 64)
-DENOISED_SAMPLERS = ("independent", "ldsampler")
-QUALITIES = ("high", "fast")
+
+class BenchmarkError(Exception):
+    """Bad input to the benchmark (a cached reference of another size): one line, exit 2."""
+
+# spp asked of each sampler: stratified and multijitter take squares, ldsampler powers of 4
+# (8 would take 16), orthogonal squares of primes (16 would take 25, 64 would take 121)
+SAMPLER_SPP = {"independent": (4, 8, 16, 32, 64), "ldsampler": (4, 16, 64), "stratified": (4, 9, 16, 64),
+               "multijitter": (4, 9, 16, 64), "orthogonal": (4, 9, 25, 49)}
+QUALITIES = ("high", "balanced", "fast")
 CYCLES = (("cycles raw", 16, False), ("cycles raw", 64, False), ("cycles denoised", 4, True),
           ("cycles denoised", 16, True), ("cycles denoised", 64, True))
 
@@ -126,10 +134,10 @@ def export_scene(scene: pipeline.Scene, path: Path) -> None:
     np.savez(path, meta=json.dumps(meta), **arrays)
 
 
-def mitsuba_renderer(scene: pipeline.Scene, sampler: str, denoise: bool, quality: str = "high") -> MitsubaRenderer:
+def mitsuba_renderer(scene: pipeline.Scene, sampler: str, spp: int) -> MitsubaRenderer:
     cfg = scene.job.cfg
-    r = MitsubaRenderer(scene.width, scene.height, scene.K, 4, cfg.render.max_depth, cfg.render.variant,
-                        scene.job.flat_shading, cfg.render.rr_depth, sampler, denoise, quality)
+    r = MitsubaRenderer(scene.width, scene.height, scene.K, spp, cfg.render.max_depth, cfg.render.variant,
+                        scene.job.flat_shading, cfg.render.rr_depth, sampler)
     models = pipeline.load_models(scene.job.models_dir, scene.job.obj_ids)
     r.build(scene.spec, {i: models[i][:3] for i in scene.job.obj_ids}, cfg.room.floor_size,
             cfg.room.wall_height, cfg.room.walls)
@@ -142,43 +150,84 @@ def timed(fn, *args):
     return out, time.perf_counter() - t0
 
 
-def mitsuba_runs(scene: pipeline.Scene, repeats: int, ref_renders: int, ref_spp: int) -> tuple[dict, dict]:
+def reference(path: Path, size: tuple[int, int], make) -> list[np.ndarray]:
+    """The reference renders cached at ``path`` (an .npz of (n, H, W, 3) linear RGB), made by
+    ``make()`` when missing. A cached file of another image size is refused in one line."""
+    if path.is_file():
+        try:
+            refs = np.load(path)["renders"]
+        except (OSError, KeyError, ValueError) as e:
+            raise BenchmarkError(f"{path}: not a reference of this benchmark ({e}); delete it") from None
+        if refs.shape[1:3] != size[::-1]:
+            raise BenchmarkError(f"{path}: renders: {refs.shape[2]} x {refs.shape[1]} px, this run renders "
+                                 f"{size[0]} x {size[1]}; delete it or choose another --ref-dir")
+        return list(refs)
+    refs = make()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, renders=np.stack(refs))
+    os.replace(tmp, path)
+    return refs
+
+
+def floor_db(refs: list[np.ndarray]) -> float:
+    """A reference's own noise floor: PSNR between the means of its two halves."""
+    h = len(refs) // 2
+    return psnr(srgb8(np.mean(refs[:h], axis=0)), srgb8(np.mean(refs[h:], axis=0)))
+
+
+def mitsuba_runs(scene: pipeline.Scene, s: int, repeats: int, ref_renders: int, ref_spp: int,
+                 ref_dir: Path) -> tuple[dict, dict]:
+    """Every (sampler, spp) is rendered ``repeats`` times; each render is scored raw and, with
+    the AOV pass of the same seed, denoised at each filter quality, so a denoised time is
+    raw + AOV pass + filter."""
     R, t = scene.spec.cameras[0]
-    ref_r = mitsuba_renderer(scene, "ldsampler", False)
-    ref_r.spp = ref_spp
-    ref_r.render(R, t, 99)
-    refs = [ref_r.render_linear(R, t, 10_000 + k) for k in range(ref_renders)]
-    h = ref_renders // 2
+    ref_r = mitsuba_renderer(scene, "ldsampler", ref_spp)
+    refs = reference(ref_dir / f"mitsuba_scene{s}_{ref_renders}x{ref_spp}.npz", (scene.width, scene.height),
+                     lambda: [ref_r.render_raw(R, t, 10_000 + k) for k in range(ref_renders)])
     ref = srgb8(np.mean(refs, axis=0))
-    floor = psnr(srgb8(np.mean(refs[:h], axis=0)), srgb8(np.mean(refs[h:], axis=0)))
     (_, labels_s) = min((timed(pipeline.render_labels, scene, 0) for _ in range(3)), key=lambda x: x[1])
+    denoisers = {q: denoise.load(True, q) for q in QUALITIES}
     rows = {}
-    variants = [(s, False, "high", RAW_SPP) for s in SAMPLERS]
-    variants += [(s, True, q, DENOISED_SPP) for s in DENOISED_SAMPLERS for q in QUALITIES]
-    for sampler, denoise, quality, spps in variants:
-        r = mitsuba_renderer(scene, sampler, denoise, quality)
+    for sampler, spps in SAMPLER_SPP.items():
+        r = mitsuba_renderer(scene, sampler, spps[0])
+        r.render_raw(R, t, 99)  # warm-up: Dr.Jit compiles a new configuration's kernels once
+        r.render_aovs(R, t, 99)
         for spp in spps:
             r.spp = spp
-            r.render(R, t, 99)  # warm-up: Dr.Jit compiles the kernels of a new configuration once
-            imgs, secs = [], []
+            acc: dict[str, dict[str, list]] = {}
             for k in range(repeats):
-                img, dt = timed(r.render, R, t, k)
-                imgs.append(img)
-                secs.append(dt)
-            taken = int(r._scene.sensors()[0].sampler().sample_count())
-            name = f"mitsuba {f'denoised ({quality})' if denoise else 'raw'} {sampler}"
-            rows[(name, spp)] = {"renderer": "mitsuba", "spp": taken,
-                                 "psnr": float(np.mean([psnr(i, ref) for i in imgs])),
-                                 "ssim": float(np.mean([ssim(i, ref) for i in imgs])),
-                                 "render_s": statistics.median(secs), "labels_s": labels_s}
-    return rows, {"floor_db": floor, "ref": f"{ref_renders} x {ref_spp} spp ldsampler"}
+                img, dt = timed(r.render_raw, R, t, k)
+                taken = int(r._scene.sensors()[0].sampler().sample_count())  # before the AOV pass sets its own
+                aux, dt_aux = timed(r.render_aovs, R, t, k)
+                outs = {"raw": (img, dt)}
+                for q, fn in denoisers.items():
+                    den, dt_q = timed(fn, img, aux)
+                    outs[f"denoised ({q})"] = (den, dt + dt_aux + dt_q)
+                for name, (im, sec) in outs.items():
+                    a = acc.setdefault(name, {"psnr": [], "ssim": [], "s": []})
+                    a["psnr"].append(psnr(srgb8(im), ref))
+                    a["ssim"].append(ssim(srgb8(im), ref))
+                    a["s"].append(sec)
+            for name, a in acc.items():
+                rows[(f"mitsuba {name} {sampler}", spp)] = {
+                    "renderer": "mitsuba", "spp": taken, "psnr": float(np.mean(a["psnr"])),
+                    "ssim": float(np.mean(a["ssim"])), "render_s": statistics.median(a["s"]), "labels_s": labels_s}
+            print(f"  mitsuba {sampler} {spp} spp ({taken} taken): raw {rows[(f'mitsuba raw {sampler}', spp)]['psnr']:.1f} dB "
+                  f"{rows[(f'mitsuba raw {sampler}', spp)]['render_s']:.2f} s", flush=True)
+    return rows, {"floor_db": floor_db(refs), "ref": f"{ref_renders} x {ref_spp} spp ldsampler"}
 
 
-def cycles_runs(scene: pipeline.Scene, python: Path, repeats: int, ref_renders: int, ref_spp: int) -> tuple[dict, dict]:
+def cycles_runs(scene: pipeline.Scene, s: int, python: Path, repeats: int, ref_renders: int, ref_spp: int,
+                ref_dir: Path) -> tuple[dict, dict]:
+    cache = ref_dir / f"cycles_scene{s}_{ref_renders}x{ref_spp}.npz"
+    size = (scene.width, scene.height)
+    cached = reference(cache, size, lambda: None) if cache.is_file() else None
     with tempfile.TemporaryDirectory(prefix="cycles-") as tmp:
         tmp = Path(tmp)
         export_scene(scene, tmp / "scene.npz")
-        jobs = [{"name": f"ref{k}", "spp": ref_spp, "denoise": False, "seed": 10_000 + k} for k in range(ref_renders)]
+        jobs = [] if cached else [{"name": f"ref{k}", "spp": ref_spp, "denoise": False, "seed": 10_000 + k}
+                                  for k in range(ref_renders)]
         for name, spp, den in CYCLES:
             jobs += [{"name": f"{name.replace(' ', '_')}_{spp}_{k}", "spp": spp, "denoise": den, "seed": k}
                      for k in range(repeats)]
@@ -188,10 +237,9 @@ def cycles_runs(scene: pipeline.Scene, python: Path, repeats: int, ref_renders: 
         if r.returncode != 0:
             raise RuntimeError(f"cycles_render.py failed:\n{r.stderr[-3000:]}")
         times = json.loads((tmp / "out" / "times.json").read_text())
-        refs = [np.load(tmp / "out" / f"ref{k}.npy") for k in range(ref_renders)]
-        h = ref_renders // 2
+        refs = cached or reference(cache, size, lambda: [np.load(tmp / "out" / f"ref{k}.npy")
+                                                          for k in range(ref_renders)])
         ref = srgb8(np.mean(refs, axis=0))
-        floor = psnr(srgb8(np.mean(refs[:h], axis=0)), srgb8(np.mean(refs[h:], axis=0)))
         rows = {}
         for name, spp, _ in CYCLES:
             keys = [f"{name.replace(' ', '_')}_{spp}_{k}" for k in range(repeats)]
@@ -199,7 +247,7 @@ def cycles_runs(scene: pipeline.Scene, python: Path, repeats: int, ref_renders: 
             rows[(name, spp)] = {"renderer": "cycles", "spp": spp, "psnr": float(np.mean([psnr(i, ref) for i in imgs])),
                                  "ssim": float(np.mean([ssim(i, ref) for i in imgs])),
                                  "render_s": statistics.median(times[k] for k in keys), "labels_s": 0.0}
-        return rows, {"floor_db": floor, "ref": f"{ref_renders} x {ref_spp} spp raw"}
+        return rows, {"floor_db": floor_db(refs), "ref": f"{ref_renders} x {ref_spp} spp raw"}
 
 
 def frontier(points: list[tuple[float, float, str]]) -> list[tuple[float, float, str]]:
@@ -223,51 +271,30 @@ def time_for(front: list[tuple[float, float, str]], db: float) -> float | None:
     return None
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scenes", type=int, default=2)
-    ap.add_argument("--width", type=int, default=640)
-    ap.add_argument("--height", type=int, default=480)
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--ref-renders", type=int, default=6)
-    ap.add_argument("--ref-spp", type=int, default=512)
-    ap.add_argument("--cycles-ref-renders", type=int, default=4)
-    ap.add_argument("--cycles-python", type=Path, default=REPO / ".venv-cycles" / "bin" / "python")
-    ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "datagen_quality")
-    a = ap.parse_args()
-    if a.ref_renders < 2 or a.cycles_ref_renders < 2:
-        ap.error("--ref-renders and --cycles-ref-renders must be >= 2 (the halves give a reference's noise floor)")
-    cycles = a.cycles_python.is_file()
-    if not cycles:
-        print(f"{a.cycles_python} not found: the Cycles rows are skipped (install: python3.11 -m venv .venv-cycles "
-              f"&& .venv-cycles/bin/pip install bpy==5.0.1)")
-    cfg = scene_config(a.width, a.height)
-    obj_set = resolve("builtin")
-    per_scene, refs = [], []
-    for s in range(a.scenes):
-        job = pipeline.SceneJob(str(REPO / "out" / "datagen_quality"), "test", s, 100, cfg, str(obj_set.models_dir),
-                                tuple(obj_set.obj_ids), flat_shading=True, threads=os.cpu_count() or 1)
-        scene = pipeline.setup_scene(job)
-        rows, ref_m = mitsuba_runs(scene, a.repeats, a.ref_renders, a.ref_spp)
-        ref_c = None
-        if cycles:
-            rc, ref_c = cycles_runs(scene, a.cycles_python, a.repeats, a.cycles_ref_renders, a.ref_spp)
-            rows |= rc
-        per_scene.append(rows)
-        refs.append({"mitsuba": ref_m, "cycles": ref_c})
-        print(f"scene {s}: Mitsuba reference floor {ref_m['floor_db']:.1f} dB"
-              + (f", Cycles {ref_c['floor_db']:.1f} dB" if ref_c else ""), flush=True)
+def default_row(mean: dict) -> tuple[str, dict] | None:
+    """The grid row that configs/datagen/default.yaml's render settings produce, if measured."""
+    rc = scene_config(64, 48).render
+    name = f"mitsuba {f'denoised ({rc.denoise_quality})' if rc.denoise else 'raw'} {rc.sampler}"
+    return (f"{name} {rc.spp}", mean[(name, rc.spp)]) if (name, rc.spp) in mean else None
+
+
+def report(run: dict) -> str:
+    """The markdown report of a run (the JSON this benchmark writes)."""
+    per_scene = [{(r["name"], r["spp_asked"]): r for r in rows} for rows in run["scenes"]]
+    refs, info = run["references"], run["run"]
     keys = list(per_scene[0])
-    mean = {k: {f: (float(np.mean([r[k][f] for r in per_scene])) if f != "renderer" else per_scene[0][k][f])
+    mean = {k: {f: (float(np.mean([r[k][f] for r in per_scene])) if f not in ("renderer", "name") else per_scene[0][k][f])
                 for f in per_scene[0][k]} for k in keys}
     lines = ["# Datagen quality per second (benchmarks/datagen_quality.py)", "",
-             f"{a.scenes} scenes (configs/datagen/default.yaml, 10 built-in parts, closed room), "
-             f"{a.width} x {a.height}, {os.cpu_count()} CPU cores; means over scenes, seconds the median of "
-             f"{a.repeats} renders. Each renderer against its own reference; reference noise floors (PSNR "
-             "between its halves): " + "; ".join(
+             f"{len(per_scene)} scenes (configs/datagen/default.yaml, 10 built-in parts, closed room), "
+             f"{info['width']} x {info['height']}, {info['cpus']} CPU cores; means over scenes, seconds the median of "
+             f"{info['repeats']} renders. Each renderer against its own reference; reference noise floors (PSNR "
+             "between its halves; the whole reference is ~3 dB cleaner): " + "; ".join(
                  f"scene {i}: Mitsuba {r['mitsuba']['floor_db']:.1f} dB ({r['mitsuba']['ref']})"
                  + (f", Cycles {r['cycles']['floor_db']:.1f} dB ({r['cycles']['ref']})" if r["cycles"] else "")
-                 for i, r in enumerate(refs)), "",
+                 for i, r in enumerate(refs)) + ". Mitsuba's denoised seconds are the raw render, the "
+             f"AOV pass ({denoise.AUX_SPP} spp) and the filter; its 'with labels' adds datagen's rasterized labels "
+             "(depth, masks, visible masks, gt_info, primitives).", "",
              "| configuration | spp (taken) | PSNR dB | SSIM | s render | s with labels |", "|---|---|---|---|---|---|"]
     for (name, spp), m in mean.items():
         lines.append(f"| {name} | {spp} ({m['spp']:.0f}) | {m['psnr']:.2f} | {m['ssim']:.3f} | {m['render_s']:.2f} | "
@@ -286,11 +313,80 @@ def main() -> None:
             tm = time_for(fronts["mitsuba"], q)
             lines.append(f"| {lab} ({q:.1f} dB) | {t:.2f} | {'-' if tm is None else f'{tm:.2f}'} | "
                          f"{'not reached' if tm is None else f'{t / tm:.2f}x'} |")
-    text = "\n".join(lines) + "\n"
+    base, d = mean.get(("mitsuba raw independent", 64)), default_row(mean)
+    if base and d:
+        tb, td = base["render_s"] + base["labels_s"], d[1]["render_s"] + d[1]["labels_s"]
+        lines += ["", f"Default config (configs/datagen/default.yaml, {d[0]}): {d[1]['psnr']:.2f} dB in {td:.2f} s "
+                  f"with labels, against raw independent 64 spp (the old default): {base['psnr']:.2f} dB in "
+                  f"{tb:.2f} s; {d[1]['psnr'] - base['psnr']:+.2f} dB in {td / tb:.2f} of its time."]
+        ok = d[1]["psnr"] >= base["psnr"] and td <= tb / 3
+        lines += ["", "## The bars of issue #14", "",
+                  f"- {'PASS' if ok else 'FAIL'}: the default config reaches raw 64 spp's PSNR in at most a third "
+                  f"of its time with labels (goal: +10 dB at about 3 s)"]
+        if "cycles" in fronts:
+            ahead = [(lab, time_for(fronts["mitsuba"], q), t) for t, q, lab in fronts["cycles"]]
+            ok = all(tm is not None and tm < t for _, tm, t in ahead)
+            lines.append(f"- {'PASS' if ok else 'FAIL'}: at every quality level of Cycles' frontier, Mitsuba's "
+                         "frontier is faster (" + "; ".join(
+                             f"{lab}: {'not reached' if tm is None else f'{t / tm:.2f}x'}" for lab, tm, t in ahead) + ")")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenes", type=int, default=2)
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--height", type=int, default=480)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--ref-renders", type=int, default=4)
+    ap.add_argument("--ref-spp", type=int, default=256, help="a power of 4 (ldsampler rounds up to one)")
+    ap.add_argument("--cycles-ref-renders", type=int, default=4)
+    ap.add_argument("--cycles-ref-spp", type=int, default=256)
+    ap.add_argument("--ref-dir", type=Path, default=REPO / "out" / "datagen_quality" / "refs",
+                    help="cache of the references, reused by a later run of the same scenes and size")
+    ap.add_argument("--cycles-python", type=Path, default=REPO / ".venv-cycles" / "bin" / "python")
+    ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "datagen_quality")
+    ap.add_argument("--report", type=Path, help="only rewrite OUT.md from this run's JSON")
+    a = ap.parse_args()
+    if a.report:
+        text = report(json.loads(a.report.read_text()))
+        print(text)
+        write_text(a.out.with_suffix(".md"), text)
+        return
+    if a.ref_renders < 2 or a.cycles_ref_renders < 2:
+        ap.error("--ref-renders and --cycles-ref-renders must be >= 2 (the halves give a reference's noise floor)")
+    cycles = a.cycles_python.is_file()
+    if not cycles:
+        print(f"{a.cycles_python} not found: the Cycles rows are skipped (install: python3.11 -m venv .venv-cycles "
+              f"&& .venv-cycles/bin/pip install bpy==5.0.1)")
+    cfg = scene_config(a.width, a.height)
+    obj_set = resolve("builtin")
+    per_scene, refs = [], []
+    try:
+        for s in range(a.scenes):
+            job = pipeline.SceneJob(str(REPO / "out" / "datagen_quality"), "test", s, 100, cfg,
+                                    str(obj_set.models_dir), tuple(obj_set.obj_ids), flat_shading=True,
+                                    threads=os.cpu_count() or 1)
+            scene = pipeline.setup_scene(job)
+            rows, ref_m = mitsuba_runs(scene, s, a.repeats, a.ref_renders, a.ref_spp, a.ref_dir)
+            ref_c = None
+            if cycles:
+                rc, ref_c = cycles_runs(scene, s, a.cycles_python, a.repeats, a.cycles_ref_renders,
+                                        a.cycles_ref_spp, a.ref_dir)
+                rows |= rc
+            per_scene.append([{"name": n, "spp_asked": spp, **v} for (n, spp), v in rows.items()])
+            refs.append({"mitsuba": ref_m, "cycles": ref_c})
+            print(f"scene {s}: Mitsuba reference floor {ref_m['floor_db']:.1f} dB"
+                  + (f", Cycles {ref_c['floor_db']:.1f} dB" if ref_c else ""), flush=True)
+    except BenchmarkError as e:
+        print(f"datagen_quality: error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+    run = {"run": {"width": a.width, "height": a.height, "repeats": a.repeats, "cpus": os.cpu_count()},
+           "scenes": per_scene, "references": refs}
+    write_text(a.out.with_suffix(".json"), json.dumps(run, indent=1) + "\n")
+    text = report(run)
     print(text)
     write_text(a.out.with_suffix(".md"), text)
-    write_text(a.out.with_suffix(".json"), json.dumps({"scenes": per_scene and [
-        {f"{n} {spp}": v for (n, spp), v in r.items()} for r in per_scene], "references": refs}, indent=1) + "\n")
     print(f"wrote {a.out.with_suffix('.md')} and {a.out.with_suffix('.json')}")
 
 

@@ -81,11 +81,13 @@ class RoomConfig(StrictConfig):
 
 
 class RenderConfig(StrictConfig):
-    spp: int = Field(64, ge=1)
-    # Mitsuba's sample generator; stratified, multijitter and orthogonal round spp to a
-    # square (orthogonal: of a prime), ldsampler to a power of two
-    sampler: Literal["independent", "stratified", "multijitter", "ldsampler", "orthogonal"] = "independent"
-    denoise: bool | Literal["auto"] = False  # OIDN on colour + albedo + normal (datagen.denoise)
+    # Defaults chosen by benchmarks/datagen_quality.py (640 x 480, 2 cores): multijitter 4 spp
+    # denoised reaches 39.7 dB in 2.5 s per image with labels, raw independent 64 spp 28.7 dB in 15 s.
+    spp: int = Field(4, ge=1)
+    # Mitsuba's sample generator; stratified and multijitter round spp up to a square,
+    # orthogonal to the square of a prime, ldsampler to a power of 4
+    sampler: Literal["independent", "stratified", "multijitter", "ldsampler", "orthogonal"] = "multijitter"
+    denoise: bool | Literal["auto"] = True  # OIDN on colour + albedo + normal (datagen.denoise)
     denoise_quality: Literal["high", "balanced", "fast"] = "high"  # OIDN's filter quality
     max_depth: int = Field(6, ge=1)  # path length; a closed room keeps every path bouncing to it
     rr_depth: int = Field(5, ge=1)  # Russian roulette from this depth (Mitsuba's default 5; 2 is ~1.7x faster)

@@ -135,6 +135,7 @@ class MitsubaRenderer:
         self._model_files: dict[int, Path] = {}
         self._scene = None
         self._params = None
+        self._aov = None  # the AOV integrator of the denoiser's pass
 
     def model_file(self, obj_id: int, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray | None) -> Path:
         """Mitsuba-ready PLY of a model, written once per worker.
@@ -180,12 +181,8 @@ class MitsubaRenderer:
         """
         import mitsuba as mi
 
-        from .denoise import AOVS
-
         path = {"type": "path", "max_depth": self.max_depth, "rr_depth": self.rr_depth}
-        # the aov integrator adds albedo and normal channels; the colour is the path tracer's, unchanged
-        integrator = {"type": "aov", "aovs": AOVS, "integrator": path} if self._denoise else path
-        d: dict = {"type": "scene", "integrator": integrator, "sensor": self._sensor()}
+        d: dict = {"type": "scene", "integrator": path, "sensor": self._sensor()}
         if spec.env_radiance > 0:
             d["env"] = {"type": "constant", "radiance": {"type": "rgb", "value": spec.env_radiance}}
         for k, inst in enumerate(spec.instances):
@@ -243,13 +240,34 @@ class MitsubaRenderer:
 
     def render_linear(self, R_w2c: np.ndarray, t_w2c: np.ndarray, seed: int) -> np.ndarray:
         """:meth:`render` before the sRGB transfer: (H, W, 3) float32 linear RGB radiance."""
+        color = self.render_raw(R_w2c, t_w2c, seed)
+        return self._denoise(color, self.render_aovs(R_w2c, t_w2c, seed)) if self._denoise else color
+
+    def render_raw(self, R_w2c: np.ndarray, t_w2c: np.ndarray, seed: int) -> np.ndarray:
+        """The path tracer's (H, W, 3) float32 linear RGB, never denoised."""
+        import mitsuba as mi
+
+        self._set_camera(R_w2c, t_w2c)
+        return np.array(mi.render(self._scene, spp=self.spp, seed=int(seed) & 0x7FFFFFFF))[..., :3].copy()
+
+    def render_aovs(self, R_w2c: np.ndarray, t_w2c: np.ndarray, seed: int) -> np.ndarray:
+        """The denoiser's (H, W, 6) float32 AOVs (albedo, shading normal) at
+        :data:`datagen.denoise.AUX_SPP` samples per pixel."""
+        import mitsuba as mi
+
+        from .denoise import AOVS, AUX_SPP
+
+        if self._aov is None:
+            self._aov = mi.load_dict({"type": "aov", "aovs": AOVS})
+        self._set_camera(R_w2c, t_w2c)
+        return np.array(mi.render(self._scene, integrator=self._aov, spp=AUX_SPP, seed=int(seed) & 0x7FFFFFFF))
+
+    def _set_camera(self, R_w2c: np.ndarray, t_w2c: np.ndarray) -> None:
         import mitsuba as mi
 
         T_wc = np.linalg.inv(_pose(R_w2c, t_w2c)) @ np.diag([-1.0, -1.0, 1.0, 1.0])
         self._params["sensor.to_world"] = mi.Transform4f(T_wc.tolist())
         self._params.update()
-        img = np.array(mi.render(self._scene, spp=self.spp, seed=int(seed) & 0x7FFFFFFF))
-        return self._denoise(img) if self._denoise else np.ascontiguousarray(img[..., :3])
 
 
 def room_quads(floor_size: float, wall_height: float, walls: bool) -> list[tuple[str, float, np.ndarray]]:

@@ -5,4 +5,6 @@ images_per_scene: 5
 camera: {width: 320, height: 240, fx: 572.4, distance: [350, 700], elevation: [25, 80]}
 objects: {per_scene: [4, 7], max_instances: 7, distractors: [0, 2]}
 room: {texture_size: 128}
-render: {spp: 16, max_depth: 4, rr_depth: 2}
+# Raw independent sampling, as when the demo's and benchmarks' tables were measured (the
+# denoised default would render these ~4x faster; switch with the next rerun of those tables).
+render: {spp: 16, sampler: independent, denoise: false, max_depth: 4, rr_depth: 2}

@@ -13,5 +13,5 @@ camera: {width: 720, height: 540, fx: 956.13, distance: [650, 940], elevation: [
 objects: {per_scene: [6, 12], max_instances: 3, distractors: [0, 3], area_radius: 250.0}
 lights: {area_lights: [1, 3], area_radiance: [10, 60], env_radiance: [0.1, 0.8]}
 room: {texture_size: 256}
-render: {spp: 64, max_depth: 6}
+render: {spp: 4, sampler: multijitter, denoise: true, denoise_quality: high, max_depth: 6}
 labels: {primitives: true, depth_exr: true, depth_scale: 0.1, rgb_format: jpg}

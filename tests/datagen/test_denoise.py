@@ -39,8 +39,8 @@ def _psnr(a: np.ndarray, b: np.ndarray) -> float:
 def images() -> dict[str, object]:
     pytest.importorskip("mitsuba_oidn")
     out = {}
-    for name, kw in {"raw": {"spp": 4}, "denoised": {"spp": 4, "denoise": True},
-                     "ref": {"spp": 256, "max_depth": 6}}.items():
+    for name, kw in {"raw": {"spp": 4, "denoise": False}, "denoised": {"spp": 4, "denoise": True},
+                     "ref": {"spp": 256, "max_depth": 6, "denoise": False}}.items():
         out[name] = pipeline.render_image(_scene(**kw), 0)
     out["denoised_again"] = pipeline.render_image(_scene(spp=4, denoise=True), 0)
     return out
@@ -79,6 +79,8 @@ def _fake_oidn(tmp_path: Path, body: str) -> dict[str, str]:
 def test_a_missing_or_failing_denoiser(tmp_path, case):
     body = ('raise ImportError("simulated: no OIDN library")\n' if case == "missing" else
             'class Quality:\n    High = Balanced = Fast = 0\n\n\n'
+            'class DeviceType:\n    CPU = 0\n\n\n'
+            'class Device:\n    def __init__(self, t):\n        pass\n\n    def commit(self):\n        pass\n\n\n'
             'def denoise(*a, **k):\n    raise RuntimeError("simulated: OIDN device failed")\n')
     env = _fake_oidn(tmp_path, body)
     common = ["--objects", "builtin", "--obj-ids", "1", "--config", TINY, "--set", "camera.width=48",
@@ -92,7 +94,8 @@ def test_a_missing_or_failing_denoiser(tmp_path, case):
             env_extra=env, timeout=300)
     assert r.returncode == 0, r.stderr
     assert r.stderr.count("datagen: warning: render.denoise: auto") == 1
-    r = run("datagen", "render", "--dataset", tmp_path / "off", *common, env_extra=env, timeout=300)
+    r = run("datagen", "render", "--dataset", tmp_path / "off", *common, "--set", "render.denoise=false",
+            env_extra=env, timeout=300)
     assert r.returncode == 0, r.stderr
     im = bop.image_path(bop.scene_dir(tmp_path / "auto", "train_pbr", 0), "rgb", 0)
     raw = bop.image_path(bop.scene_dir(tmp_path / "off", "train_pbr", 0), "rgb", 0)

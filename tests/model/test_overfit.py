@@ -25,6 +25,9 @@ def test_overfit_few_crops_and_sigma_flags_the_corrupted_axis(crop_set):
     kp = torch.stack([it["keypoints"] for it in items])
     net = PrimA6D(width=16, code_dim=64)
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    # decayed, since Adam at a constant 1e-3 oscillates by several px around the fit (with
+    # denoised renders the last of 250 steps was at 8 px, after 0.8 px at step 200)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, 250, eta_min=2e-4)
     g = torch.Generator().manual_seed(1)
     first = None
     for _ in range(250):
@@ -37,6 +40,7 @@ def test_overfit_few_crops_and_sigma_flags_the_corrupted_axis(crop_set):
         opt.zero_grad()
         loss.backward()
         opt.step()
+        sched.step()
         if first is None:
             first = L.keypoint_error_px(out["keypoints"], kp).detach().mean(0)
     with torch.no_grad():  # train mode: batch statistics of the very batch it was fitted to
