@@ -1,4 +1,5 @@
-"""Seconds per 640 x 480 image: Mitsuba path tracing at 16 and 64 spp, and the extra time
+"""Seconds per 640 x 480 image: raw Mitsuba path tracing (independent sampler, no denoiser;
+benchmarks/datagen_quality.py measures the denoised defaults) at 16 and 64 spp, and the extra time
 of all labels (scene depth, instance ids, masks, visible masks, gt_info, COCO RLE, three
 primitive images per instance, and writing them) with 10 built-in objects in view.
 Medians over --repeats images after one warm-up render. Usage:
@@ -28,7 +29,8 @@ def main() -> None:
     a = ap.parse_args()
     base = {"objects.per_scene": (a.n_objects, a.n_objects), "objects.distractors": (0, 0),
             "camera.distance": (700.0, 800.0), "camera.elevation": (60.0, 75.0),
-            "camera.look_at_jitter": 0.0, "images_per_scene": a.repeats + 1}
+            "camera.look_at_jitter": 0.0, "images_per_scene": a.repeats + 1,
+            "render.sampler": "independent", "render.denoise": False}
     s = sets.resolve("builtin")
 
     def scene(spp: int, max_depth: int, rr_depth: int) -> pipeline.Scene:
@@ -63,7 +65,7 @@ def main() -> None:
     print(f"640x480, {len(sc.spec.instances)} objects ({min(n_view)}-{max(n_view)} visible), "
           f"medians of {a.repeats}:")
     print(f"  PBR 16 spp:          {m['pbr16']:.3f} s")
-    print(f"  PBR 64 spp:          {m['pbr64']:.3f} s  (max_depth 6, rr_depth 5, the defaults)")
+    print(f"  PBR 64 spp:          {m['pbr64']:.3f} s  (max_depth 6, rr_depth 5, the default path length)")
     print(f"  PBR 64 spp, max_depth 4, rr_depth 2: {m['pbr64rr']:.3f} s")
     print(f"  all labels + writes: {m['labels']:.3f} s  "
           f"({100 * m['labels'] / m['pbr64']:.1f} % of PBR at 64 spp)")
