@@ -23,7 +23,8 @@ textures, area lights), 10 built-in parts, 640 x 480, one camera each. Per scene
    normal), no adaptive sampling, its default light clamping, the same path length;
    Mitsuba and Cycles alternate per scene, so both see the same machine load;
 4. PSNR (dB) and SSIM (scikit-image) of the sRGB 8-bit images against the renderer's own
-   reference, and seconds per image: the median of --repeats renders of the built scene
+   reference (and the PSNR with the reference's own noise removed, :func:`noise_corrected`),
+   and seconds per image: the median of --repeats renders of the built scene
    (Mitsuba ``mi.render`` after one untimed render that compiles its kernels, Cycles
    ``bpy.ops.render.render`` with persistent data after a warm-up render). Mitsuba's
    figure also has the labels (depth, masks, visible masks, gt_info, primitives; datagen's
@@ -170,6 +171,15 @@ def reference(path: Path, size: tuple[int, int], make) -> list[np.ndarray]:
     return refs
 
 
+def noise_corrected(db: float, floor: float) -> float:
+    """PSNR against the converged image estimated from the PSNR ``db`` against a reference that
+    is the mean of n renders (n even) whose halves are ``floor`` dB apart: the reference's own
+    noise (a quarter of the variance of the difference of its halves, for any n) is independent
+    of the image's, so its MSE is subtracted. inf where nothing is left."""
+    mse, mse_ref = 10 ** (-db / 10), 10 ** (-floor / 10) / 4
+    return float(-10 * np.log10(mse - mse_ref)) if mse > mse_ref else float("inf")
+
+
 def floor_db(refs: list[np.ndarray]) -> float:
     """A reference's own noise floor: PSNR between the means of its two halves."""
     h = len(refs) // 2
@@ -282,6 +292,9 @@ def report(run: dict) -> str:
     """The markdown report of a run (the JSON this benchmark writes)."""
     per_scene = [{(r["name"], r["spp_asked"]): r for r in rows} for rows in run["scenes"]]
     refs, info = run["references"], run["run"]
+    for rows, ref in zip(per_scene, refs, strict=True):
+        for r in rows.values():
+            r["psnr_true"] = noise_corrected(r["psnr"], ref[r["renderer"]]["floor_db"])
     keys = list(per_scene[0])
     mean = {k: {f: (float(np.mean([r[k][f] for r in per_scene])) if f not in ("renderer", "name") else per_scene[0][k][f])
                 for f in per_scene[0][k]} for k in keys}
@@ -295,10 +308,13 @@ def report(run: dict) -> str:
                  for i, r in enumerate(refs)) + ". Mitsuba's denoised seconds are the raw render, the "
              f"AOV pass ({denoise.AUX_SPP} spp) and the filter; its 'with labels' adds datagen's rasterized labels "
              "(depth, masks, visible masks, gt_info, primitives).", "",
-             "| configuration | spp (taken) | PSNR dB | SSIM | s render | s with labels |", "|---|---|---|---|---|---|"]
+             "'PSNR dB, reference noise removed' estimates the PSNR against the converged image: the MSE less the "
+             "reference's own (a quarter of the MSE between its halves); the frontiers and bars use the measured PSNR.",
+             "", "| configuration | spp (taken) | PSNR dB | PSNR dB, reference noise removed | SSIM | s render | "
+             "s with labels |", "|---|---|---|---|---|---|---|"]
     for (name, spp), m in mean.items():
-        lines.append(f"| {name} | {spp} ({m['spp']:.0f}) | {m['psnr']:.2f} | {m['ssim']:.3f} | {m['render_s']:.2f} | "
-                     f"{m['render_s'] + m['labels_s']:.2f} |")
+        lines.append(f"| {name} | {spp} ({m['spp']:.0f}) | {m['psnr']:.2f} | {m['psnr_true']:.2f} | {m['ssim']:.3f} | "
+                     f"{m['render_s']:.2f} | {m['render_s'] + m['labels_s']:.2f} |")
     fronts = {}
     for ren in ("mitsuba", "cycles"):
         pts = [(m["render_s"] + m["labels_s"], m["psnr"], f"{n} {spp}") for (n, spp), m in mean.items()
@@ -311,6 +327,14 @@ def report(run: dict) -> str:
         lines += ["", "| Cycles point | Cycles s | Mitsuba s for the same PSNR | ratio |", "|---|---|---|---|"]
         for t, q, lab in fronts["cycles"]:
             tm = time_for(fronts["mitsuba"], q)
+            lines.append(f"| {lab} ({q:.1f} dB) | {t:.2f} | {'-' if tm is None else f'{tm:.2f}'} | "
+                         f"{'not reached' if tm is None else f'{t / tm:.2f}x'} |")
+        true = {ren: frontier([(m["render_s"] + m["labels_s"], m["psnr_true"], f"{n} {spp}")
+                               for (n, spp), m in mean.items() if m["renderer"] == ren]) for ren in fronts}
+        lines += ["", "The same with each reference's noise removed:", "",
+                  "| Cycles point | Cycles s | Mitsuba s for the same PSNR | ratio |", "|---|---|---|---|"]
+        for t, q, lab in true["cycles"]:
+            tm = time_for(true["mitsuba"], q)
             lines.append(f"| {lab} ({q:.1f} dB) | {t:.2f} | {'-' if tm is None else f'{tm:.2f}'} | "
                          f"{'not reached' if tm is None else f'{t / tm:.2f}x'} |")
     base, d = mean.get(("mitsuba raw independent", 64)), default_row(mean)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from benchmarks.datagen_quality import frontier, time_for
+from benchmarks.datagen_quality import frontier, noise_corrected, time_for
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -26,6 +26,14 @@ def test_time_for_interpolates_log_linearly_between_frontier_points():
     assert time_for(front, 25.0) == pytest.approx(2.0)
     assert time_for(front, 15.0) == 1.0  # the fastest point already reaches it
     assert time_for(front, 30.5) is None  # never reached
+
+
+def test_reference_noise_is_subtracted_from_the_mse():
+    # halves 40 dB apart: MSE between them 1e-4 (of 255^2), the reference's own MSE 2.5e-5; an
+    # image at MSE 5e-5 against it (43.01 dB) has 2.5e-5 against the truth: 46.02 dB
+    db = -10 * np.log10(5e-5)
+    assert noise_corrected(db, 40.0) == pytest.approx(-10 * np.log10(2.5e-5))
+    assert noise_corrected(-10 * np.log10(2e-5), 40.0) == float("inf")  # within the reference's noise
 
 
 def test_a_cached_reference_of_another_size_is_one_line(tmp_path):
