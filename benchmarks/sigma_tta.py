@@ -10,7 +10,10 @@ with the centre moved by up to ``--shift`` x side and the side scaled by up to 1
 keypoints of their squared distance (image px^2) to the mean keypoint of the samples.
 
 Prints, per object, Spearman's rho of the network's sigma and of the TTA spread against the
-keypoint error per axis (``evaluation.calibration``, symmetry-aware as in learning.py's table).
+keypoint error per axis (``evaluation.calibration``, symmetry-aware as in learning.py's table),
+and the AR (mssd, mspd) of Algorithm 1 + PnP with the axes valid below sigma_o at the 50/75/90 %
+quantiles of each uncertainty's values (oracle thresholds, from the test values themselves) and
+with every axis.
 Nothing is written. The network, the estimates and their errors are the run's; only the
 uncertainty differs.
 """
@@ -31,6 +34,9 @@ from evaluation import bop, calibration  # noqa: E402
 from model import predict as P  # noqa: E402
 from model.crop import crop_box, crop_image, to_image  # noqa: E402
 from model.nets import normalize  # noqa: E402
+
+
+QUANTILES = (0.5, 0.75, 0.9)  # sigma_o at these quantiles of each uncertainty's values, then every axis
 
 
 def tta_spread(pn: P.PoseNet, rgb: np.ndarray, bbox, jitter: np.ndarray, shift: float, zoom: float
@@ -87,10 +93,15 @@ def main() -> None:
         for name, sig in (("network sigma", [uncs[i].sigma for i in idx]), ("TTA spread", [spread[i] for i in idx])):
             uu = [bop.Uncertainty(uncs[i].scene_id, uncs[i].im_id, o, np.asarray(s, float), uncs[i].valid_axes,
                                   uncs[i].sigma_valid_norm, uncs[i].keypoints) for i, s in zip(idx, sig, strict=True)]
+            allsig = np.concatenate([u.sigma for u in uu])
+            values = [*np.quantile(allsig, QUANTILES), np.inf]
             rep = calibration.analyze(ds, [ests[i] for i in idx], uu, out_dir=a.learning_out / "sigma_tta",
-                                      split="test", plots=False)
+                                      split="test", plots=False, sigma_o_values=values)
             rho = "/".join("-" if c is None else f"{c.rho:.2f}" for c in rep.spearman_keypoint)
-            print(f"obj {o} ({len(idx)} estimates): {name:13s} {rho}")
+            ar = ", ".join(f"{'all' if np.isinf(p.sigma_o) else f'q{q:.2f}'} {p.ar:.3f}"
+                           for q, p in zip([*QUANTILES, 1.0], rep.sweep, strict=True))
+            print(f"obj {o} ({len(idx)} estimates): {name:13s} rho {rho}; AR (mssd, mspd) at sigma_o = quantile "
+                  f"of its values: {ar}")
 
 
 if __name__ == "__main__":
