@@ -58,7 +58,7 @@ from datagen import denoise, pipeline  # noqa: E402
 from datagen.config import load_config  # noqa: E402
 from datagen.objects.sets import resolve  # noqa: E402
 from datagen.renderer import MitsubaRenderer, quad_mesh, room_quads, srgb8  # noqa: E402
-from evaluation.bop.atomic import write_text  # noqa: E402
+from evaluation.bop.atomic import atomic_path, write_text  # noqa: E402
 
 
 class BenchmarkError(Exception):
@@ -135,10 +135,14 @@ def export_scene(scene: pipeline.Scene, path: Path) -> None:
     np.savez(path, meta=json.dumps(meta), **arrays)
 
 
-def mitsuba_renderer(scene: pipeline.Scene, sampler: str, spp: int) -> MitsubaRenderer:
+def mitsuba_renderer(scene: pipeline.Scene, sampler: str, spp: int, r: MitsubaRenderer | None = None
+                     ) -> MitsubaRenderer:
+    """A renderer of ``scene`` with this sampler; ``r`` is rebuilt (its model files reused)."""
     cfg = scene.job.cfg
-    r = MitsubaRenderer(scene.width, scene.height, scene.K, spp, cfg.render.max_depth, cfg.render.variant,
-                        scene.job.flat_shading, cfg.render.rr_depth, sampler)
+    if r is None:
+        r = MitsubaRenderer(scene.width, scene.height, scene.K, spp, cfg.render.max_depth, cfg.render.variant,
+                            scene.job.flat_shading, cfg.render.rr_depth, sampler)
+    r.sampler, r.spp = sampler, spp
     models = pipeline.load_models(scene.job.models_dir, scene.job.obj_ids)
     r.build(scene.spec, {i: models[i][:3] for i in scene.job.obj_ids}, cfg.room.floor_size,
             cfg.room.wall_height, cfg.room.walls)
@@ -151,23 +155,26 @@ def timed(fn, *args):
     return out, time.perf_counter() - t0
 
 
-def reference(path: Path, size: tuple[int, int], make) -> list[np.ndarray]:
-    """The reference renders cached at ``path`` (an .npz of (n, H, W, 3) linear RGB), made by
-    ``make()`` when missing. A cached file of another image size is refused in one line."""
-    if path.is_file():
-        try:
-            refs = np.load(path)["renders"]
-        except (OSError, KeyError, ValueError) as e:
-            raise BenchmarkError(f"{path}: not a reference of this benchmark ({e}); delete it") from None
-        if refs.shape[1:3] != size[::-1]:
-            raise BenchmarkError(f"{path}: renders: {refs.shape[2]} x {refs.shape[1]} px, this run renders "
-                                 f"{size[0]} x {size[1]}; delete it or choose another --ref-dir")
-        return list(refs)
-    refs = make()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, renders=np.stack(refs))
-    os.replace(tmp, path)
+def load_reference(path: Path, size: tuple[int, int]) -> list[np.ndarray] | None:
+    """The reference renders cached at ``path`` (an .npz of (n, H, W, 3) linear RGB), None when
+    there is none. A cached file of another image size is refused in one line."""
+    if not path.is_file():
+        return None
+    try:
+        refs = np.load(path)["renders"]
+    except (OSError, KeyError, ValueError) as e:
+        raise BenchmarkError(f"{path}: not a reference of this benchmark ({e}); delete it") from None
+    if refs.shape[1:3] != size[::-1]:
+        raise BenchmarkError(f"{path}: renders: {refs.shape[2]} x {refs.shape[1]} px, this run renders "
+                             f"{size[0]} x {size[1]}; delete it or choose another --ref-dir")
+    return list(refs)
+
+
+def save_reference(path: Path, refs: list[np.ndarray]) -> list[np.ndarray]:
+    """Cache ``refs`` at ``path`` (atomically) and return them."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(f, renders=np.stack(refs))
     return refs
 
 
@@ -192,15 +199,17 @@ def mitsuba_runs(scene: pipeline.Scene, s: int, repeats: int, ref_renders: int, 
     the AOV pass of the same seed, denoised at each filter quality, so a denoised time is
     raw + AOV pass + filter."""
     R, t = scene.spec.cameras[0]
-    ref_r = mitsuba_renderer(scene, "ldsampler", ref_spp)
-    refs = reference(ref_dir / f"mitsuba_scene{s}_{ref_renders}x{ref_spp}.npz", (scene.width, scene.height),
-                     lambda: [ref_r.render_raw(R, t, 10_000 + k) for k in range(ref_renders)])
+    cache = ref_dir / f"mitsuba_scene{s}_{ref_renders}x{ref_spp}.npz"
+    refs, r = load_reference(cache, (scene.width, scene.height)), None
+    if refs is None:
+        r = mitsuba_renderer(scene, "ldsampler", ref_spp)
+        refs = save_reference(cache, [r.render_raw(R, t, 10_000 + k) for k in range(ref_renders)])
     ref = srgb8(np.mean(refs, axis=0))
     (_, labels_s) = min((timed(pipeline.render_labels, scene, 0) for _ in range(3)), key=lambda x: x[1])
     denoisers = {q: denoise.load(True, q) for q in QUALITIES}
     rows = {}
     for sampler, spps in SAMPLER_SPP.items():
-        r = mitsuba_renderer(scene, sampler, spps[0])
+        r = mitsuba_renderer(scene, sampler, spps[0], r)
         r.render_raw(R, t, 99)  # warm-up: Dr.Jit compiles a new configuration's kernels once
         r.render_aovs(R, t, 99)
         for spp in spps:
@@ -231,8 +240,7 @@ def mitsuba_runs(scene: pipeline.Scene, s: int, repeats: int, ref_renders: int, 
 def cycles_runs(scene: pipeline.Scene, s: int, python: Path, repeats: int, ref_renders: int, ref_spp: int,
                 ref_dir: Path) -> tuple[dict, dict]:
     cache = ref_dir / f"cycles_scene{s}_{ref_renders}x{ref_spp}.npz"
-    size = (scene.width, scene.height)
-    cached = reference(cache, size, lambda: None) if cache.is_file() else None
+    cached = load_reference(cache, (scene.width, scene.height))
     with tempfile.TemporaryDirectory(prefix="cycles-") as tmp:
         tmp = Path(tmp)
         export_scene(scene, tmp / "scene.npz")
@@ -247,8 +255,7 @@ def cycles_runs(scene: pipeline.Scene, s: int, python: Path, repeats: int, ref_r
         if r.returncode != 0:
             raise RuntimeError(f"cycles_render.py failed:\n{r.stderr[-3000:]}")
         times = json.loads((tmp / "out" / "times.json").read_text())
-        refs = cached or reference(cache, size, lambda: [np.load(tmp / "out" / f"ref{k}.npy")
-                                                          for k in range(ref_renders)])
+        refs = cached or save_reference(cache, [np.load(tmp / "out" / f"ref{k}.npy") for k in range(ref_renders)])
         ref = srgb8(np.mean(refs, axis=0))
         rows = {}
         for name, spp, _ in CYCLES:

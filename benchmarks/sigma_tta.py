@@ -72,13 +72,16 @@ def main() -> None:
     rng = np.random.default_rng(0)
     jitter = np.vstack([np.zeros(3), rng.uniform(-1, 1, (a.samples - 1, 3))])
     per_image: dict[tuple[int, int], list] = {}
+    scene_gt: dict[int, tuple[dict, dict]] = {}
     spread = []
     for e, u in zip(ests, uncs, strict=True):
         key = (e.scene_id, e.im_id)
         if key not in per_image:
             sdir = bop.scene_dir(ds, "test", e.scene_id)
-            gts = bop.read_scene_gt(sdir / "scene_gt.json")[e.im_id]
-            infos = bop.read_scene_gt_info(sdir / "scene_gt_info.json")[e.im_id]
+            if e.scene_id not in scene_gt:  # each scene's GT read once
+                scene_gt[e.scene_id] = (bop.read_scene_gt(sdir / "scene_gt.json"),
+                                        bop.read_scene_gt_info(sdir / "scene_gt_info.json"))
+            gts, infos = (g[e.im_id] for g in scene_gt[e.scene_id])
             rgb = bop.read_rgb(bop.image_path(sdir, "rgb", e.im_id))
             per_image[key] = [(d.obj_id, *tta_spread(nets[d.obj_id], rgb, d.bbox, jitter, a.shift, a.zoom))
                               for d in P.gt_detections(sdir, e.im_id, gts, infos, set(nets), masks=False)]

@@ -1,15 +1,16 @@
 """Denoising of path-traced images: Intel Open Image Denoise (OIDN) on the CPU, through the
-``mitsuba-oidn`` package (OIDN 2.5, by Mitsuba's authors; it runs on Dr.Jit's thread pool,
-so a 2-core machine gets no second thread pool next to Mitsuba's).
+``mitsuba-oidn`` package (OIDN 2.5, by Mitsuba's authors), on a private pool of
+:data:`THREADS` threads.
 
 The RT filter gets the linear HDR colour with albedo and shading-normal images, which keep
 edges and texture that colour alone would blur. Those come from a separate pass of
 Mitsuba's ``aov`` integrator at :data:`AUX_SPP` samples, given to OIDN as noise-free
 (``clean_aux``): at 640 x 480 on 2 cores that pass takes 0.3 s, where nesting the path
 tracer in the ``aov`` integrator (the AOVs of the same samples) doubled the render time,
-and it denoised better (ldsampler 16 spp, 320 x 240: 41.0 dB against 40.1 dB nested). ``render.denoise`` is ``true`` (a missing or failing denoiser is an
-error), ``false``, or ``auto`` (without the package, or when it fails, one warning line
-and the render goes on raw).
+and it denoised better (ldsampler 16 spp, 320 x 240: 41.0 dB against 40.1 dB nested).
+``render.denoise`` is ``true`` (a missing or failing denoiser is an error), ``false``, or
+``auto`` (without the package, or when it fails, one warning line and the render goes on
+raw).
 """
 
 from __future__ import annotations
