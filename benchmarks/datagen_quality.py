@@ -15,7 +15,9 @@ textures, area lights), 10 built-in parts, 640 x 480, one camera each. Per scene
    one line, exit 2). Its own noise floor is reported as the PSNR between the means of its
    two halves (the full reference is ~3 dB cleaner than that);
 2. Mitsuba with each sampler (independent, stratified, multijitter, ldsampler, orthogonal)
-   at the spp of SAMPLER_SPP (the samples actually taken are shown, since some round). Each
+   at the spp of SAMPLER_SPP (the samples actually taken are shown, since some round), the
+   default config's light sampling (``render.env_sampling_weight``: in the closed room the
+   environment is left to BSDF sampling) for every row and the reference. Each
    render is scored raw and, with the AOV pass of the same seed (datagen.denoise), denoised
    at each OIDN filter quality (high, balanced, fast), as ``render.denoise`` does;
 3. Cycles (a separate venv with bpy, benchmarks/cycles_render.py; skipped with one line
@@ -66,7 +68,7 @@ class BenchmarkError(Exception):
 
 # spp asked of each sampler: stratified and multijitter take squares, ldsampler powers of 4
 # (8 would take 16), orthogonal squares of primes (16 would take 25, 64 would take 121)
-SAMPLER_SPP = {"independent": (4, 8, 16, 32, 64), "ldsampler": (4, 16, 64), "stratified": (4, 9, 16, 64),
+SAMPLER_SPP = {"independent": (4, 8, 16, 32, 64), "ldsampler": (4, 16, 64, 256), "stratified": (4, 9, 16, 64),
                "multijitter": (4, 9, 16, 64), "orthogonal": (4, 9, 25, 49)}
 QUALITIES = ("high", "balanced", "fast")
 CYCLES = (("cycles raw", 16, False), ("cycles raw", 64, False), ("cycles denoised", 4, True),
@@ -141,7 +143,8 @@ def mitsuba_renderer(scene: pipeline.Scene, sampler: str, spp: int, r: MitsubaRe
     cfg = scene.job.cfg
     if r is None:
         r = MitsubaRenderer(scene.width, scene.height, scene.K, spp, cfg.render.max_depth, cfg.render.variant,
-                            scene.job.flat_shading, cfg.render.rr_depth, sampler)
+                            scene.job.flat_shading, cfg.render.rr_depth, sampler,
+                            env_sampling_weight=cfg.render.env_sampling_weight)
     r.sampler, r.spp = sampler, spp
     models = pipeline.load_models(scene.job.models_dir, scene.job.obj_ids)
     r.build(scene.spec, {i: models[i][:3] for i in scene.job.obj_ids}, cfg.room.floor_size,
@@ -348,7 +351,7 @@ def report(run: dict) -> str:
     if base and d:
         tb, td = base["render_s"] + base["labels_s"], d[1]["render_s"] + d[1]["labels_s"]
         lines += ["", f"Default config (configs/datagen/default.yaml, {d[0]}): {d[1]['psnr']:.2f} dB in {td:.2f} s "
-                  f"with labels, against raw independent 64 spp (the old default): {base['psnr']:.2f} dB in "
+                  f"with labels, against raw independent 64 spp (the old default's sampler and spp, with today's light sampling): {base['psnr']:.2f} dB in "
                   f"{tb:.2f} s; {d[1]['psnr'] - base['psnr']:+.2f} dB in {td / tb:.2f} of its time."]
         ok = d[1]["psnr"] >= base["psnr"] and td <= tb / 3
         lines += ["", "## The bars of issue #14", "",

@@ -90,6 +90,12 @@ class RenderConfig(StrictConfig):
     denoise: bool | Literal["auto"] = True  # OIDN on colour + albedo + normal (datagen.denoise)
     denoise_quality: Literal["high", "balanced", "fast"] = "high"  # OIDN's filter quality
     max_depth: int = Field(6, ge=1)  # path length; a closed room keeps every path bouncing to it
+    # Share of next-event (light) samples given to the environment, against 1 for the area
+    # lights (Mitsuba's sampling_weight; unbiased for any value, as BSDF sampling still finds
+    # it). None: 0 in a closed room, whose walls block most environment directions (sampled
+    # uniformly over the sphere), 1 without walls. benchmarks/datagen_quality.py: 0 gives
+    # +3.0 dB raw at 16 spp in the default room.
+    env_sampling_weight: float | None = Field(None, ge=0)
     rr_depth: int = Field(5, ge=1)  # Russian roulette from this depth (Mitsuba's default 5; 2 is ~1.7x faster)
     variant: str = "auto"  # auto: cuda_ad_rgb on a GPU, llvm_ad_rgb with libLLVM, else scalar_rgb
 

@@ -218,11 +218,12 @@ def setup_scene(job: SceneJob) -> Scene:
     models = load_models(job.models_dir, job.obj_ids)
     rc = cfg.render
     key = (f"render:{w}x{h}:{rc.spp}:{rc.max_depth}:{rc.rr_depth}:{rc.sampler}:{rc.denoise}:"
-           f"{rc.denoise_quality}:{job.flat_shading}:"
+           f"{rc.denoise_quality}:{rc.env_sampling_weight}:{job.flat_shading}:"
            f"{K.tobytes().hex()}")
     if key not in _STATE:  # renderer, labeler, the Scene that holds them
         _STATE[key] = [MitsubaRenderer(w, h, K, rc.spp, rc.max_depth, rc.variant, job.flat_shading,
-                                       rc.rr_depth, rc.sampler, rc.denoise, rc.denoise_quality), Labeler(w, h), None]
+                                       rc.rr_depth, rc.sampler, rc.denoise, rc.denoise_quality,
+                                       rc.env_sampling_weight), Labeler(w, h), None]
     slot = _STATE[key]
     pbr, labeler = slot[0], slot[1]
     rng = np.random.default_rng([job.seed, job.scene_id])

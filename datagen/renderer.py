@@ -119,17 +119,22 @@ class MitsubaRenderer:
             ``ldsampler``, ``orthogonal``).
         denoise: ``render.denoise`` (``True``, ``False`` or ``"auto"``, :mod:`datagen.denoise`).
         denoise_quality: OIDN's filter quality (``high``, ``balanced``, ``fast``).
+        env_sampling_weight: the environment's share of light samples against 1 for the
+            area lights (``render.env_sampling_weight``); None: 0 when the room has walls,
+            else 1.
     """
 
     def __init__(self, width: int, height: int, K: np.ndarray, spp: int, max_depth: int = 6,
                  variant: str = "auto", face_normals: bool = True, rr_depth: int = 5,
-                 sampler: str = "independent", denoise: bool | str = False, denoise_quality: str = "high") -> None:
+                 sampler: str = "independent", denoise: bool | str = False, denoise_quality: str = "high",
+                 env_sampling_weight: float | None = None) -> None:
         from . import denoise as dn
 
         select_variant(variant)
         self.width, self.height, self.K = int(width), int(height), np.asarray(K, float)
         self.spp, self.max_depth, self.face_normals = int(spp), int(max_depth), face_normals
         self.rr_depth, self.sampler = int(rr_depth), sampler
+        self.env_sampling_weight = env_sampling_weight
         self._denoise = dn.load(denoise, denoise_quality)
         self._dir = tempfile.TemporaryDirectory(prefix="prima6d-mi-")
         self._model_files: dict[int, Path] = {}
@@ -184,7 +189,12 @@ class MitsubaRenderer:
         path = {"type": "path", "max_depth": self.max_depth, "rr_depth": self.rr_depth}
         d: dict = {"type": "scene", "integrator": path, "sensor": self._sensor()}
         if spec.env_radiance > 0:
-            d["env"] = {"type": "constant", "radiance": {"type": "rgb", "value": spec.env_radiance}}
+            # In a closed room the environment is seen only through the open top: next-event
+            # samples of it (uniform on the sphere) mostly hit a wall, while BSDF samples find
+            # it, so by default it gets none (MIS then weighs its BSDF-sampled hits by 1).
+            w = self.env_sampling_weight
+            d["env"] = {"type": "constant", "radiance": {"type": "rgb", "value": spec.env_radiance},
+                        "sampling_weight": float((0.0 if walls else 1.0) if w is None else w)}
         for k, inst in enumerate(spec.instances):
             v, f, col = models[inst.obj_id]
             m = inst.material

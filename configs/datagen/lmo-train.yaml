@@ -7,4 +7,4 @@ objects: {per_scene: [4, 7], max_instances: 1, distractors: [0, 2], area_radius:
 room: {texture_size: 128}
 # Raw independent sampling, as when the demo's and benchmarks' tables were measured (the
 # denoised default would render these ~4x faster; switch with the next rerun of those tables).
-render: {spp: 16, sampler: independent, denoise: false, max_depth: 4, rr_depth: 2}
+render: {spp: 16, sampler: independent, denoise: false, env_sampling_weight: 1.0, max_depth: 4, rr_depth: 2}
