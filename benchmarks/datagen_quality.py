@@ -14,7 +14,7 @@ textures, area lights), 10 built-in parts, 640 x 480, one camera each. Per scene
    linear RGB, cached in --ref-dir (a cached reference of another image size is refused in
    one line, exit 2). Its own noise floor is reported as the PSNR between the means of its
    two halves (the full reference is ~3 dB cleaner than that);
-2. Mitsuba with each sampler (independent, stratified, multijitter, ldsampler, orthogonal)
+2. Mitsuba with each sampler (independent, multijitter, ldsampler, orthogonal)
    at the spp of SAMPLER_SPP (the samples actually taken are shown, since some round), the
    default config's light sampling (``render.env_sampling_weight``: in the closed room the
    environment is left to BSDF sampling) for every row and the reference. Each
@@ -66,10 +66,13 @@ from evaluation.bop.atomic import atomic_path, write_text  # noqa: E402
 class BenchmarkError(Exception):
     """Bad input to the benchmark (a cached reference of another size): one line, exit 2."""
 
-# spp asked of each sampler: stratified and multijitter take squares, ldsampler powers of 4
-# (8 would take 16), orthogonal squares of primes (16 would take 25, 64 would take 121)
-SAMPLER_SPP = {"independent": (4, 8, 16, 32, 64), "ldsampler": (4, 16, 64, 256), "stratified": (4, 9, 16, 64),
-               "multijitter": (4, 9, 16, 64), "orthogonal": (4, 9, 25, 49)}
+# spp asked of each sampler: multijitter takes squares, ldsampler powers of 4 (8 would take
+# 16), orthogonal squares of primes (16 would take 25, 64 would take 121). stratified (squares)
+# is left out to fit the run in 45 min: in the run of commit 6a0c1b5's report (2026-12-18) it
+# was behind multijitter at every spp and on the frontier only within 0.1 dB of it; that run
+# also had ldsampler 256 (48.4 dB denoised in 74 s).
+SAMPLER_SPP = {"independent": (4, 8, 16, 32, 64), "ldsampler": (4, 16, 64), "multijitter": (4, 9, 16, 64),
+               "orthogonal": (4, 9, 25, 49, 121)}
 QUALITIES = ("high", "balanced", "fast")
 CYCLES = (("cycles raw", 16, False), ("cycles raw", 64, False), ("cycles denoised", 4, True),
           ("cycles denoised", 16, True), ("cycles denoised", 64, True))

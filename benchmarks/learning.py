@@ -111,6 +111,8 @@ def main() -> None:
             "kp_median_px": [float(np.median(kp[:, a])) if len(kp) else None for a in range(3)],
             "spearman_kp": [None if s is None else s["rho"] for s in c.get("spearman_keypoint", [None] * 3)],
             "spearman_add": None if not c.get("spearman_add") else c["spearman_add"]["rho"],
+            # the same on the calibration's held-out online renders (training's domain)
+            "spearman_kp_heldout": cal.get("spearman", [None] * 3),
             "scores": {m: {k: scores[m].get("per_object", {}).get(str(o), {}).get(k) for k, _ in SCORES}
                        for _, m in METHODS},
             "matched": c.get("n_matched", 0),
@@ -155,15 +157,19 @@ def bars(objects: dict) -> list[tuple[str, bool]]:
 def report(cfg, demo_rep: dict, objects: dict) -> str:
     lines = ["# Learning on a CPU (benchmarks/learning.py)", "",
              f"**Scale:** {demo_rep['scale']}.", "",
-             "Test: rendered robot scans never seen in training, GT detections. Scores per object.", ""]
+             "Test: rendered robot scans never seen in training, GT detections. Scores per object. 'rho on "
+             "held-out renders': sigma against keypoint error on the sigma_o calibration's online crops "
+             "(model/calibrate.py), the training domain.", ""]
     head = ["object", "minutes", "sigma_o (- = every axis)", "SSIM x/y/z", "kp err x/y/z px", "rho(sigma, kp err) x/y/z",
-            "rho(norm sigma_valid, ADD(-S))"]
+            "rho on held-out renders x/y/z", "rho(norm sigma_valid, ADD(-S))"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for o, v in objects.items():
         lines.append(f"| {o} | {v['train_minutes']:.1f} | {_f(v['sigma_o'], '.3g')} | "
                      + "/".join(_f(x, ".2f") for x in v["ssim"]) + " | "
                      + "/".join(_f(x, ".1f") for x in v["kp_median_px"]) + " | "
-                     + "/".join(_f(x, ".2f") for x in v["spearman_kp"]) + f" | {_f(v['spearman_add'], '.2f')} |")
+                     + "/".join(_f(x, ".2f") for x in v["spearman_kp"]) + " | "
+                     + "/".join(_f(x, ".2f") for x in v.get("spearman_kp_heldout", [None] * 3))
+                     + f" | {_f(v['spearman_add'], '.2f')} |")
     lines += ["", "| object | method | " + " | ".join(h for _, h in SCORES) + " |", "|" + "---|" * (2 + len(SCORES))]
     for o, v in objects.items():
         for label, m in METHODS:

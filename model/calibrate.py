@@ -19,6 +19,10 @@ network's own scale. The threshold is therefore chosen where it matters, on pose
    (AR_mssd + AR_mspd) / 2;
 4. sigma_o = the candidate with the highest score (ties: the larger one).
 
+It also reports, per axis, Spearman's rho of sigma against the mean keypoint error (crop
+px) on the same held-out crops: whether sigma ranks errors where the test scenes' domain
+gap does not enter.
+
 Why that score: it is what the benchmarks report (AR without VSD, which needs depth), and
 it grades every pose, where a single cut such as ADD(-S) < 0.1 d counts none of a
 CPU-trained network's hex-nut poses (0 of 256) and cannot rank thresholds.
@@ -38,6 +42,7 @@ import torch
 
 from evaluation import bop
 from evaluation.bop19 import MSPD_THS, MSSD_THS
+from evaluation.calibration import spearman
 from evaluation.errors import hull_points, mspd, mssd
 from evaluation.geometry.primitive import select_keypoints, solve_pnp
 from evaluation.geometry.symmetry import symmetry_transforms
@@ -96,6 +101,7 @@ def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: D
 
     Returns:
         ``{"sigma_o", "n", "score" (at sigma_o), "score_all_axes" (at infinity),
+        "spearman" (3,) rho of sigma against keypoint error per axis (None where undefined),
         "candidates": [{"sigma_o", "estimates", "score", "ar_mssd", "ar_mspd"}]}``:
         estimates out of ``n`` crops, scores in [0, 1].
     """
@@ -137,5 +143,9 @@ def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: D
         rows.append({"sigma_o": s_o, "estimates": estimates, "score": (f_ssd + f_spd) / (2 * n_items),
                      "ar_mssd": f_ssd / n_items, "ar_mspd": f_spd / n_items})
     best = max(rows, key=lambda r: (r["score"], r["sigma_o"]))
+    err = np.linalg.norm(kp - np.stack([it["keypoints"].numpy() for it in items]), axis=-1).mean(-1) if items \
+        else np.zeros((0, 3))  # (n, 3) mean keypoint error per axis, crop px
+    rho = [spearman(sigma[:, a], err[:, a]) for a in range(3)] if items else [None] * 3
     return {"sigma_o": best["sigma_o"], "n": len(items), "score": best["score"],
-            "score_all_axes": rows[-1]["score"], "candidates": rows}
+            "score_all_axes": rows[-1]["score"], "spearman": [None if r is None else r.rho for r in rho],
+            "candidates": rows}

@@ -201,6 +201,7 @@ def test_training_from_the_online_source_and_from_a_mix(crop_set, tmp_path):
     cal = json.loads((tmp_path / "run-online" / "obj_000010" / "calibration.json").read_text())
     stored = load_checkpoint(tmp_path / "run-online" / "obj_000010" / "model.pt")["sigma_o"]
     assert cal["n"] == 8 and len(cal["candidates"]) >= 2
+    assert len(cal["spearman"]) == 3 and all(r is None or -1.0 <= r <= 1.0 for r in cal["spearman"])
     assert stored == (float("inf") if cal["sigma_o"] is None else cal["sigma_o"])
     assert load_pose_nets(tmp_path / "run-online")[10].sigma_o == stored
     s = predict(crop_set, "train_pbr", tmp_path / "run-online", tmp_path / "p_ds-train_pbr.csv", "gt", device="cpu",
