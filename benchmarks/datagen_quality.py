@@ -68,9 +68,10 @@ class BenchmarkError(Exception):
 
 # spp asked of each sampler: multijitter takes squares, ldsampler powers of 4 (8 would take
 # 16), orthogonal squares of primes (16 would take 25, 64 would take 121). stratified (squares)
-# is left out to fit the run in 45 min: in the run of commit 6a0c1b5's report (2026-12-18) it
-# was behind multijitter at every spp and on the frontier only within 0.1 dB of it; that run
-# also had ldsampler 256 (48.4 dB denoised in 74 s).
+# is left out to fit the run in 45 min: in the full-grid run (report of commit d9df134) it
+# gave less PSNR than multijitter at every spp (0.5-1.6 dB denoised), its only frontier
+# points (9 spp) between ldsampler 4's and multijitter 9's; that run also had ldsampler 256
+# (48.4 dB denoised in 74 s).
 SAMPLER_SPP = {"independent": (4, 8, 16, 32, 64), "ldsampler": (4, 16, 64), "multijitter": (4, 9, 16, 64),
                "orthogonal": (4, 9, 25, 49, 121)}
 QUALITIES = ("high", "balanced", "fast")
