@@ -379,7 +379,7 @@ def main() -> None:
     ap.add_argument("--ref-renders", type=int, default=4)
     ap.add_argument("--ref-spp", type=int, default=256, help="a power of 4 (ldsampler rounds up to one)")
     ap.add_argument("--cycles-ref-renders", type=int, default=4)
-    ap.add_argument("--cycles-ref-spp", type=int, default=256)
+    ap.add_argument("--cycles-ref-spp", type=int, default=128)
     ap.add_argument("--ref-dir", type=Path, default=REPO / "out" / "datagen_quality" / "refs",
                     help="cache of the references, reused by a later run of the same scenes and size")
     ap.add_argument("--cycles-python", type=Path, default=REPO / ".venv-cycles" / "bin" / "python")

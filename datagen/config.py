@@ -82,7 +82,7 @@ class RoomConfig(StrictConfig):
 
 class RenderConfig(StrictConfig):
     # Defaults chosen by benchmarks/datagen_quality.py (640 x 480, 2 cores): multijitter 4 spp
-    # denoised reaches 39.7 dB in 2.5 s per image with labels, raw independent 64 spp 28.7 dB in 15 s.
+    # denoised reaches 41.7 dB in 3.2 s per image with labels, raw independent 64 spp 34.9 dB in 16 s.
     spp: int = Field(4, ge=1)
     # Mitsuba's sample generator; stratified and multijitter round spp up to a square,
     # orthogonal to the square of a prime, ldsampler to a power of 4

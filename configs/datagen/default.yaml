@@ -1,6 +1,6 @@
 # BOP-PBR-like scenes at 640 x 480: 4 spp of the multi-jittered sampler, denoised (OIDN).
-# benchmarks/results/datagen_quality.md: 39.7 dB against the converged render in 2.5 s per
-# image with labels on 2 cores, where raw 64 spp (the old default) gave 28.7 dB in 15.0 s.
+# benchmarks/results/datagen_quality.md: 41.7 dB against the converged render in 3.2 s per
+# image with labels on 2 cores, where raw independent 64 spp gave 34.9 dB in 15.9 s.
 images_per_scene: 25
 camera: {width: 640, height: 480, fx: 572.4, distance: [400, 900], elevation: [20, 80], inplane: [-30, 30]}
 objects: {per_scene: [4, 10], max_instances: 2, distractors: [0, 3]}

@@ -1,7 +1,7 @@
 # The scale of PrimA6D++: 100K synthetic images per object with paired x/y/z primitives
 # (e.g. --scenes 4000 with 25 images per scene per object set). Camera and composition as
 # in the BOP PBR training sets; 64 spp (1 to 4 s per image in BlenderProc on a GPU), denoised
-# as BlenderProc denoises (44.4 dB in 16.7 s per image on 2 cores: datagen_quality.md).
+# as BlenderProc denoises (46.8 dB in 20.3 s per image on 2 cores: datagen_quality.md).
 images_per_scene: 25
 camera: {width: 640, height: 480, fx: 572.4, distance: [350, 1000], elevation: [10, 85], inplane: [-45, 45]}
 objects: {per_scene: [5, 12], max_instances: 3, distractors: [1, 4]}
