@@ -157,9 +157,9 @@ def bars(objects: dict) -> list[tuple[str, bool]]:
 def report(cfg, demo_rep: dict, objects: dict) -> str:
     lines = ["# Learning on a CPU (benchmarks/learning.py)", "",
              f"**Scale:** {demo_rep['scale']}.", "",
-             "Test: rendered robot scans never seen in training, GT detections. Scores per object. 'rho on "
-             "held-out renders': sigma against keypoint error on the sigma_o calibration's online crops "
-             "(model/calibrate.py), the training domain.", ""]
+             ("Test: rendered robot scans never seen in training, GT detections. Scores per object. 'rho on "
+              "held-out renders': sigma against keypoint error on the sigma_o calibration's online crops "
+              "(model/calibrate.py), the training domain."), ""]
     head = ["object", "minutes", "sigma_o (- = every axis)", "SSIM x/y/z", "kp err x/y/z px", "rho(sigma, kp err) x/y/z",
             "rho on held-out renders x/y/z", "rho(norm sigma_valid, ADD(-S))"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
