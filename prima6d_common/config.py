@@ -8,6 +8,8 @@ file and the field.
 
 from __future__ import annotations
 
+import types
+import typing
 from pathlib import Path
 from typing import TypeVar
 
@@ -76,9 +78,29 @@ def validate(cls: type[M], data: dict, where: str) -> M:
     try:
         return cls.model_validate(data)
     except ValidationError as e:
-        msgs = [f"field '{'.'.join(str(x) for x in err['loc']) or 'config'}': "
-                f"{' '.join(err['msg'].removeprefix('Value error, ').split())}{_given(err)}" for err in e.errors()]
+        # the members of a union field fail one by one: one clause per field, "... or ..."
+        fields: dict[tuple, list[dict]] = {}
+        for err in e.errors():
+            fields.setdefault(_field_loc(cls, tuple(err["loc"])), []).append(err)
+        msgs = [f"field '{'.'.join(str(x) for x in loc) or 'config'}': "
+                + " or ".join(dict.fromkeys(" ".join(err["msg"].removeprefix("Value error, ").split())
+                                            for err in errs)) + _given(errs[0]) for loc, errs in fields.items()]
         raise ConfigError(f"{where}: " + "; ".join(msgs)) from None
+
+
+def _field_loc(cls: type[BaseModel], loc: tuple) -> tuple:
+    """``loc`` of a pydantic error without the union member's tag that pydantic appends
+    after a union field (``('render', 'denoise', 'bool')`` -> ``('render', 'denoise')``)."""
+    model: object = cls
+    for i, x in enumerate(loc):
+        if not (isinstance(model, type) and issubclass(model, BaseModel) and x in model.model_fields):
+            break
+        ann = model.model_fields[x].annotation
+        if typing.get_origin(ann) in (typing.Union, types.UnionType) and len(loc) == i + 2 \
+                and isinstance(loc[i + 1], str):
+            return loc[: i + 1]
+        model = ann
+    return loc
 
 
 def _given(err: dict) -> str:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 import pytest
 from pydantic import Field
 
@@ -51,3 +53,20 @@ def test_errors_are_one_line_naming_file_and_field(tmp_path, text, message):
 def test_missing_file(tmp_path):
     with pytest.raises(ConfigError, match="no.yaml: config file not found"):
         load_yaml(Cfg, tmp_path / "no.yaml")
+
+
+class Choice(StrictConfig):
+    mode: bool | Literal["auto"] = True
+    weight: float | None = Field(None, ge=0)
+
+
+def test_a_union_field_is_one_clause(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text("mode: maybe\nweight: -1\n")
+    with pytest.raises(ConfigError) as e:
+        load_yaml(Choice, p)
+    msg = str(e.value)
+    # one clause per field: the union's two members joined, then the optional float's bound
+    assert msg.count("field '") == 2 and "field 'mode':" in msg and "field 'weight':" in msg, msg
+    assert "'mode.bool'" not in msg and "boolean" in msg and "'auto'" in msg and "(got 'maybe')" in msg, msg
+    assert "\n" not in msg
