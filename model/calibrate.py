@@ -49,6 +49,7 @@ from evaluation.geometry.symmetry import symmetry_transforms
 
 from .config import DataConfig
 from .crop import to_image
+from .losses import keypoint_error_px
 from .nets import PrimA6D, normalize
 
 #: The seed offset of the held-out renders (training streams use seeds < this).
@@ -143,9 +144,8 @@ def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: D
         rows.append({"sigma_o": s_o, "estimates": estimates, "score": (f_ssd + f_spd) / (2 * n_items),
                      "ar_mssd": f_ssd / n_items, "ar_mspd": f_spd / n_items})
     best = max(rows, key=lambda r: (r["score"], r["sigma_o"]))
-    err = np.linalg.norm(kp - np.stack([it["keypoints"].numpy() for it in items]), axis=-1).mean(-1) if items \
-        else np.zeros((0, 3))  # (n, 3) mean keypoint error per axis, crop px
-    rho = [spearman(sigma[:, a], err[:, a]) for a in range(3)] if items else [None] * 3
+    err = keypoint_error_px(torch.from_numpy(kp), torch.stack([it["keypoints"] for it in items]).double()).numpy()
+    rho = [spearman(sigma[:, a], err[:, a]) for a in range(3)]  # err: (n, 3) crop px
     return {"sigma_o": best["sigma_o"], "n": len(items), "score": best["score"],
             "score_all_axes": rows[-1]["score"], "spearman": [None if r is None else r.rho for r in rho],
             "candidates": rows}
