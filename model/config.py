@@ -19,8 +19,8 @@ from prima6d_common.config import ConfigError, StrictConfig, load_yaml
 #: segmentation network, since test images have no ground truth.
 DETECTIONS = "segnet"
 
-__all__ = ["ConfigError", "DataConfig", "ModelConfig", "NetConfig", "OnlineConfig", "SegConfig", "TrainConfig",
-           "load_config"]
+__all__ = ["ConfigError", "DataConfig", "ModelConfig", "NetConfig", "OnlineConfig", "SegConfig", "SigmaFitConfig",
+           "TrainConfig", "load_config"]
 
 
 class OnlineConfig(StrictConfig):
@@ -78,7 +78,20 @@ class NetConfig(StrictConfig):
     code_dim: int = Field(128, ge=8)
     detach_primitives: bool = False  # keypoint net input: predicted primitives without gradient to them
     skips: bool = False  # U-Net skips from the crop encoder into the primitive decoder (not the paper's)
+    # What the sigma head reads: "features" (the paper's: the keypoint net's features) or
+    # "primitives" (model.nets.SigmaNet: the predicted primitive images and their entropy)
+    sigma_input: Literal["features", "primitives"] = "features"
     weights: Path | None = None  # optional local state dict of the pose network to start from
+
+
+class SigmaFitConfig(StrictConfig):
+    """The sigma head fit after the last epoch on the frozen network (:mod:`model.sigma_fit`):
+    ``crops`` fresh online renders (0 = no fit), ``epochs`` passes over them, Adam at ``lr``."""
+
+    crops: int = Field(0, ge=0)
+    epochs: int = Field(30, ge=1)
+    lr: float = Field(1e-3, gt=0)
+    batch_size: int = Field(32, ge=1)
 
 
 class TrainConfig(StrictConfig):
@@ -109,6 +122,7 @@ class TrainConfig(StrictConfig):
     # Held-out online renders on which sigma_o is calibrated after the last epoch and stored
     # with the weights (model.calibrate; 0 = none: `model predict` then defaults to 0.4)
     calibrate: int = Field(0, ge=0)
+    sigma_fit: SigmaFitConfig = SigmaFitConfig()  # runs before the calibration
     seed: int = 0
 
 

@@ -42,6 +42,8 @@ __all__ = [
     "PrimitiveNet",
     "ResNetEncoder",
     "SegNet",
+    "SigmaNet",
+    "binary_entropy",
     "denormalize",
     "load_weights",
     "normalize",
@@ -444,13 +446,17 @@ class KeypointNet(nn.Module):
       keypoints stop learning (measured: benchmarks/README.md, "model/nets.py"). Detached, the trunk learns the keypoints and the head learns
       their uncertainty from the same features, still without labels.
 
-    ``forward`` returns ``(keypoints (B, 3, 14, 2) px, log_sigma (B, 3))``; keypoints in crop
-    pixel coordinates (x, y), pixel centres at +0.5 (see the module docstring).
+    ``sigma=False`` builds no sigma head (:class:`PrimA6D` with ``sigma_input="primitives"``
+    has its own, :class:`SigmaNet`).
+
+    ``forward`` returns ``(keypoints (B, 3, 14, 2) px, log_sigma (B, 3) or None)``; keypoints
+    in crop pixel coordinates (x, y), pixel centres at +0.5 (see the module docstring).
     """
 
     hidden = 256
 
-    def __init__(self, width: int = 64, depth: int = 18, maxpool: bool = False, detach_sigma: bool = True) -> None:
+    def __init__(self, width: int = 64, depth: int = 18, maxpool: bool = False, detach_sigma: bool = True,
+                 sigma: bool = True) -> None:
         super().__init__()
         self.detach_sigma = detach_sigma
         self.encoder = ResNetEncoder(depth, 3 * N_AXES, width, maxpool=maxpool)
@@ -458,18 +464,65 @@ class KeypointNet(nn.Module):
         self.fc = nn.Sequential(nn.Linear(self.encoder.channels[-1] * 16, self.hidden),
                                 nn.ReLU(inplace=True))
         self.kp = nn.Linear(self.hidden, N_AXES * N_KEYPOINTS * 2)
-        self.log_sigma = nn.Sequential(nn.Linear(self.hidden, 64), nn.ReLU(inplace=True), nn.Linear(64, N_AXES))
+        self.log_sigma = None
+        if sigma:
+            self.log_sigma = nn.Sequential(nn.Linear(self.hidden, 64), nn.ReLU(inplace=True), nn.Linear(64, N_AXES))
+            nn.init.zeros_(self.log_sigma[-1].bias)
         nn.init.normal_(self.kp.weight, 0.0, 1e-3)
         nn.init.zeros_(self.kp.bias)
-        nn.init.zeros_(self.log_sigma[-1].bias)
 
-    def forward(self, primitives: Tensor) -> tuple[Tensor, Tensor]:
+    def features(self, primitives: Tensor) -> Tensor:
+        """The head's input ``(B, 256)`` of primitives ``(B, 3, 3, H, W)`` or ``(B, 9, H, W)``."""
         x = primitives.flatten(1, 2) if primitives.ndim == 5 else primitives
-        h, w = x.shape[-2:]
-        feat = self.fc(self.pool(self.encoder(x)[-1]).flatten(1))
+        return self.fc(self.pool(self.encoder(x)[-1]).flatten(1))
+
+    def heads(self, feat: Tensor, size: tuple[int, int]) -> tuple[Tensor, Tensor | None]:
+        """Keypoints ``(B, 3, 14, 2)`` px of a crop of ``size = (H, W)`` px and log-sigma
+        ``(B, 3)`` (None without a sigma head) from :meth:`features`."""
+        h, w = size
         u = self.kp(feat).view(-1, N_AXES, N_KEYPOINTS, 2)
         half = u.new_tensor([w / 2.0, h / 2.0])
+        if self.log_sigma is None:
+            return half * (1.0 + u), None
         return half * (1.0 + u), self.log_sigma(feat.detach() if self.detach_sigma else feat)
+
+    def forward(self, primitives: Tensor) -> tuple[Tensor, Tensor | None]:
+        return self.heads(self.features(primitives), tuple(primitives.shape[-2:]))
+
+
+def binary_entropy(p: Tensor, eps: float = 1e-4) -> Tensor:
+    """Per-element binary entropy (nats) of values ``p`` in [0, 1] (any shape), clamped to
+    ``[eps, 1 - eps]``: 0 for a certain 0 or 1, ln 2 at 0.5."""
+    p = p.clamp(eps, 1.0 - eps)
+    return -(p * p.log() + (1.0 - p) * (1.0 - p).log())
+
+
+class SigmaNet(nn.Module):
+    """Predicted primitives -> log-sigma per axis, from the primitive images themselves.
+
+    Input ``(B, 3, 3, H, W)`` primitives in [0, 1]; the net reads the 9 primitive channels
+    and their per-pixel :func:`binary_entropy` (18 channels): four stride-2 3x3 conv + BN +
+    ReLU stages (16, 32, 64, 64 channels), global average pooling, then
+    ``MLP(64 -> 64 -> 3)`` with a zero last bias (sigma = 1 at the start). Returns
+    ``(B, 3)`` log-sigma, the same quantity as :class:`KeypointNet`'s head.
+
+    Why (docs/model.md, "The CPU recipe"): a keypoint's error follows how wrong its axis's
+    primitive image is, and a blurred, uncertain primitive shows it in its own pixels,
+    which the keypoint net's pooled features keep only in part.
+    """
+
+    def __init__(self, width: int = 16) -> None:
+        super().__init__()
+        chans = (2 * 3 * N_AXES, width, 2 * width, 4 * width, 4 * width)
+        self.conv = nn.Sequential(*[nn.Sequential(nn.Conv2d(a, b, 3, 2, 1, bias=False), nn.BatchNorm2d(b),
+                                                  nn.ReLU(inplace=True)) for a, b in pairwise(chans)])
+        self.mlp = nn.Sequential(nn.Linear(chans[-1], 64), nn.ReLU(inplace=True), nn.Linear(64, N_AXES))
+        nn.init.zeros_(self.mlp[-1].bias)
+
+    def forward(self, primitives: Tensor) -> Tensor:
+        x = primitives.flatten(1, 2) if primitives.ndim == 5 else primitives
+        h = self.conv(torch.cat([x, binary_entropy(x)], 1))
+        return self.mlp(h.mean(dim=(2, 3)))
 
 
 class PrimA6D(nn.Module):
@@ -480,7 +533,11 @@ class PrimA6D(nn.Module):
     - ``primitives`` ``(B, 3, 3, 64, 64)`` in [0, 1] (axes x, y, z; RGB),
     - ``code`` ``(B, code_dim)``,
     - ``keypoints`` ``(B, 3, 14, 2)`` crop px (pixel centres at +0.5),
-    - ``log_sigma`` ``(B, 3)``.
+    - ``log_sigma`` ``(B, 3)``,
+    - ``sigma_in``: what the sigma head read, without gradient: the keypoint net's features
+      ``(B, 256)`` (``sigma_input="features"``, the paper's head) or the predicted primitives
+      ``(B, 3, 3, 64, 64)`` (``"primitives"``: :class:`SigmaNet`); :attr:`sigma_head` maps it
+      to ``log_sigma`` (the post-training sigma fit, :mod:`model.sigma_fit`, uses both).
 
     The keypoint net reads the *predicted* primitives. ``detach_primitives=False`` (default,
     as the public PrimA6D++ training code, which backpropagates one summed loss through
@@ -492,12 +549,20 @@ class PrimA6D(nn.Module):
 
     def __init__(self, width: int = 64, code_dim: int = 128, primitive_depth: int = 34,
                  keypoint_depth: int = 18, detach_primitives: bool = False,
-                 maxpool: bool = False, skips: bool = False) -> None:
+                 maxpool: bool = False, skips: bool = False, sigma_input: str = "features") -> None:
         super().__init__()
+        if sigma_input not in ("features", "primitives"):
+            raise ValueError(f"sigma_input must be 'features' or 'primitives', got {sigma_input!r}")
         self.width = width
         self.detach_primitives = detach_primitives
         self.primitive_net = PrimitiveNet(code_dim, width, primitive_depth, maxpool=maxpool, skips=skips)
-        self.keypoint_net = KeypointNet(width, keypoint_depth, maxpool=maxpool)
+        self.keypoint_net = KeypointNet(width, keypoint_depth, maxpool=maxpool, sigma=sigma_input == "features")
+        self.sigma_net = SigmaNet(width) if sigma_input == "primitives" else None
+
+    @property
+    def sigma_head(self) -> nn.Module:
+        """The module that maps ``forward``'s ``sigma_in`` to ``log_sigma``."""
+        return self.keypoint_net.log_sigma if self.sigma_net is None else self.sigma_net
 
     @classmethod
     def from_config(cls, net: dict) -> PrimA6D:
@@ -505,10 +570,11 @@ class PrimA6D(nn.Module):
         as stored in ``run.json`` and ``model.pt``).
 
         ``width`` and ``code_dim`` are required (KeyError); ``detach_primitives`` and
-        ``skips`` default to False; the other constructor arguments keep their defaults.
+        ``skips`` default to False, ``sigma_input`` to ``"features"``; the other constructor
+        arguments keep their defaults.
         """
         return cls(width=net["width"], code_dim=net["code_dim"], detach_primitives=net.get("detach_primitives", False),
-                   skips=net.get("skips", False))
+                   skips=net.get("skips", False), sigma_input=net.get("sigma_input", "features"))
 
     def forward(self, crops: Tensor, keypoint_input: Tensor | None = None) -> dict[str, Tensor]:
         """Predict primitives, keypoints and their uncertainty.
@@ -519,14 +585,20 @@ class PrimA6D(nn.Module):
                 instead of the predicted ones (teacher forcing during training).
 
         Returns:
-            ``{"primitives", "code", "keypoints", "log_sigma"}`` (shapes in the class
-            docstring).
+            ``{"primitives", "code", "keypoints", "log_sigma", "sigma_in"}`` (shapes in
+            the class docstring).
         """
         primitives, code = self.primitive_net(crops)
         if keypoint_input is not None:
             kp_in = keypoint_input
         else:
             kp_in = primitives.detach() if self.detach_primitives else primitives
-        keypoints, log_sigma = self.keypoint_net(kp_in)
+        feat = self.keypoint_net.features(kp_in)
+        keypoints, log_sigma = self.keypoint_net.heads(feat, tuple(kp_in.shape[-2:]))
+        if self.sigma_net is None:
+            sigma_in = feat.detach()
+        else:
+            sigma_in = primitives.detach()
+            log_sigma = self.sigma_net(sigma_in)
         return {"primitives": primitives, "code": code, "keypoints": keypoints,
-                "log_sigma": log_sigma}
+                "log_sigma": log_sigma, "sigma_in": sigma_in}

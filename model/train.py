@@ -6,6 +6,7 @@ Run folder (``--run RUN``)::
     RUN/obj_OBJID/last.pt         checkpoint after the last finished epoch (resume)
     RUN/obj_OBJID/model.pt        final weights (the object is complete)
     RUN/obj_OBJID/log.csv         per-epoch losses, keypoint error (px), mean sigma per axis
+    RUN/obj_OBJID/sigma_fit.json   the sigma head's fit on the frozen network (train.sigma_fit.crops > 0)
     RUN/obj_OBJID/calibration.json sigma_o calibrated on held-out renders (train.calibrate > 0)
     RUN/segnet/{last,model}.pt, log.csv
 
@@ -343,6 +344,12 @@ def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: 
             _write_log(odir / "log.csv", log)
         _barrier()
     if rank == 0:
+        if tc.sigma_fit.crops > 0:
+            from .sigma_fit import fit_sigma
+
+            fit = fit_sigma(_unwrap(net), dataset, split, obj_id, dc, tc.sigma_fit, tc.kp_scale, tc.kp_beta, tc.seed,
+                            device)
+            write_json(odir / "sigma_fit.json", fit)
         sigma_o = None
         if tc.calibrate > 0:
             from .calibrate import calibrate
@@ -450,7 +457,9 @@ def train(dataset: str | Path, split: str, obj_ids: list[int], cfg: ModelConfig,
     if rank == 0:
         clean_stale(run, recursive=True)  # temporaries of a killed earlier run
     dev = resolve_device(device, local)
-    if cfg.data.source != "dataset":  # a bad background source fails before run.json exists
+    tc = cfg.train
+    if cfg.data.source != "dataset" or tc.sigma_fit.crops > 0 or tc.calibrate > 0:
+        # the online renders' bad background source fails before run.json exists
         from .online import background_files
         background_files(cfg.data.online.backgrounds, dataset, split)
     meta = init_run(run, dataset, split, obj_ids, cfg, resume) if rank == 0 else None

@@ -2,8 +2,9 @@
 # crops rendered on the fly (a new pose every crop, resting poses seen from above as in the
 # robot scans), U-Net skips into the primitive decoder, a foreground-weighted binary
 # cross-entropy instead of L_R, the keypoint net trained on GT primitives half the time and
-# cut from the primitive net's gradient, a cosine learning rate, and sigma_o calibrated on
-# held-out renders after training. ~0.5 s per step of 32 crops on 2 cores.
+# cut from the primitive net's gradient, a cosine learning rate, a sigma head that reads the
+# predicted primitives (SigmaNet), fit again on the frozen network after the last epoch, and
+# sigma_o calibrated on held-out renders after that. ~0.5 s per step of 32 crops on 2 cores.
 data:
   crop_size: 64
   box_scale: 1.2
@@ -12,8 +13,8 @@ data:
   source: online
   online: {rotation: stable, elevation: [30, 85], distance: [350, 700], backgrounds: [textures, dataset],
            epoch_size: 1600}
-net: {width: 16, code_dim: 64, skips: true, detach_primitives: true}
+net: {width: 16, code_dim: 64, skips: true, detach_primitives: true, sigma_input: primitives}
 train: {epochs: 70, batch_size: 32, lr: 2.0e-3, lr_schedule: cosine, rec_loss: bce, rec_fg_weight: 10,
         lambda_rec: 100, lambda_adv: 0.0, lambda_kp: 0.1, kp_beta: 1.0, teacher_forcing: 0.5,
-        sigma_on_forced: false, calibrate: 256}
+        sigma_on_forced: false, sigma_fit: {crops: 3072, epochs: 30}, calibrate: 256}
 seg: {epochs: 8, batch_size: 8, lr: 1.0e-3, width: 320, height: 256, net_width: 16, min_area: 20}

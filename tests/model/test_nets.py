@@ -169,11 +169,39 @@ def test_keypoint_net_scales_with_crop_size():
 def test_prima6d_outputs():
     model = nets.PrimA6D(width=4, code_dim=16)
     out = model(torch.randn(2, 3, 64, 64))
-    assert set(out) == {"primitives", "code", "keypoints", "log_sigma"}
+    assert set(out) == {"primitives", "code", "keypoints", "log_sigma", "sigma_in"}
     assert out["primitives"].shape == (2, 3, 3, 64, 64)
     assert out["code"].shape == (2, 16)
     assert out["keypoints"].shape == (2, 3, 14, 2)
     assert out["log_sigma"].shape == (2, 3)
+    assert out["sigma_in"].shape == (2, nets.KeypointNet.hidden)
+
+
+def test_binary_entropy_by_hand():
+    h = nets.binary_entropy(torch.tensor([0.0, 0.5, 1.0, 0.25]))
+    # 0 and 1 are clamped to 1e-4: -(1e-4 ln 1e-4 + (1 - 1e-4) ln(1 - 1e-4)) ~ 1.02e-3
+    torch.testing.assert_close(h, torch.tensor([1.0210e-3, math.log(2), 1.0210e-3,
+                                                -(0.25 * math.log(0.25) + 0.75 * math.log(0.75))]), rtol=1e-3, atol=0)
+
+
+@pytest.mark.parametrize("sigma_input", ["features", "primitives"])
+def test_the_sigma_head_maps_sigma_in_to_log_sigma_and_learns_from_nothing_else(sigma_input):
+    model = nets.PrimA6D(width=4, code_dim=16, sigma_input=sigma_input).eval()
+    out = model(torch.randn(2, 3, 64, 64))
+    assert not out["sigma_in"].requires_grad or out["sigma_in"].grad_fn is None
+    torch.testing.assert_close(model.sigma_head(out["sigma_in"]), out["log_sigma"])
+    if sigma_input == "primitives":  # the predicted primitives, and the keypoint net has no sigma head
+        torch.testing.assert_close(out["sigma_in"], out["primitives"])
+        assert model.keypoint_net.log_sigma is None and isinstance(model.sigma_head, nets.SigmaNet)
+    out["log_sigma"].sum().backward()  # sigma's gradient reaches its head only
+    head = {id(p) for p in model.sigma_head.parameters()}
+    for name, p in model.named_parameters():
+        assert (p.grad is not None and p.grad.abs().sum() > 0) == (id(p) in head), name
+
+
+def test_an_unknown_sigma_input_is_refused():
+    with pytest.raises(ValueError, match="sigma_input"):
+        nets.PrimA6D(width=4, code_dim=16, sigma_input="keypoints")
 
 
 def _targets(b: int = 2) -> tuple[torch.Tensor, torch.Tensor]:

@@ -191,12 +191,21 @@ def test_training_from_the_online_source_and_from_a_mix(crop_set, tmp_path):
         out = tmp_path / f"run-{source}"
         cfg = load_config(TINY, **{"data.source": source, "data.online.epoch_size": 8, "train.batch_size": 4,
                                    "train.max_samples": 4, "train.epochs": 2, "seg.enabled": False,
-                                   "train.calibrate": 8 if source == "online" else 0})
+                                   "train.calibrate": 8 if source == "online" else 0,
+                                   "net.sigma_input": "primitives" if source == "online" else "features",
+                                   "train.sigma_fit.crops": 8 if source == "online" else 0,
+                                   "train.sigma_fit.epochs": 2})
         train(crop_set, "train_pbr", [10], cfg, out, device="cpu")
         log = (out / "obj_000010" / "log.csv").read_text().splitlines()
         assert (out / "obj_000010" / "model.pt").is_file() and len(log) == 1 + cfg.train.epochs
         meta = json.loads((out / "run.json").read_text())
         assert meta["config"]["data"]["source"] == source
+    # the sigma head was fit on the frozen network, before the calibration
+    fit = json.loads((tmp_path / "run-online" / "obj_000010" / "sigma_fit.json").read_text())
+    assert fit["crops"] == 8 and fit["epochs"] == 2
+    assert not (tmp_path / "run-mix" / "obj_000010" / "sigma_fit.json").exists()
+    state = load_checkpoint(tmp_path / "run-online" / "obj_000010" / "model.pt")["model"]
+    assert any(k.startswith("sigma_net.") for k in state) and not any(".log_sigma." in k for k in state)
     # the calibrated threshold is stored with the weights and is predict's default
     cal = json.loads((tmp_path / "run-online" / "obj_000010" / "calibration.json").read_text())
     stored = load_checkpoint(tmp_path / "run-online" / "obj_000010" / "model.pt")["sigma_o"]
