@@ -63,12 +63,13 @@ def fit_sigma(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, data: 
     net.eval()
     inputs, kps, gts = [], [], []
     with torch.no_grad():
-        while sum(len(k) for k in kps) < fit.crops:
-            items = list(itertools.islice(stream, min(64, fit.crops - sum(len(k) for k in kps))))
+        for start in range(0, fit.crops, 64):
+            items = list(itertools.islice(stream, min(64, fit.crops - start)))
             out = net(normalize(torch.stack([it["crop"] for it in items]).to(device)))
             inputs.append(out["sigma_in"])
             kps.append(out["keypoints"])
             gts.append(torch.stack([it["keypoints"] for it in items]).to(device))
+    stream.close()  # the renderer's GL context goes now, not when the generator is collected
     x, kp, gt = torch.cat(inputs), torch.cat(kps), torch.cat(gts)
     head = net.sigma_head  # stays in eval mode: its batch-norm statistics stay as training left them, so
     # the function fit here is the one the test uses (a fit on batch statistics of a small set is not)
