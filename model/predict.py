@@ -399,12 +399,12 @@ def predict(dataset: str | Path, split: str, run: str | Path, out: str | Path, d
                 continue
             R, t, norm, refined = r
             n_refined += refined
-            rows.append((p, R, t, norm))
+            rows.append((p, R, t, norm, refined))
         dt = time.perf_counter() - t0
-        for p, R, t, norm in rows:
+        for p, R, t, norm, refined in rows:
             valid = p.sigma < thresholds[p.det.obj_id]
             ests.append(Estimate(sid, im, p.det.obj_id, p.det.score / (1.0 + norm), R, t, dt))
-            uncs.append(Uncertainty(sid, im, p.det.obj_id, p.sigma, valid, norm, p.keypoints))
+            uncs.append(Uncertainty(sid, im, p.det.obj_id, p.sigma, valid, norm, p.keypoints, refined))
         if progress:
             progress(k + 1, len(jobs))
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -3,7 +3,13 @@
 Runs over the frames in order, before and independently of the solver, so iSAM2 and
 batch LM solve the same graph. A measurement is mapped to the world with its frame's
 measured camera pose; its centre (the form's model centre) is compared with the
-running mean centre of every landmark of the same object id. Within one frame the
+centre of every landmark of the same object id, the distance along the measurement's
+line of sight divided by ``range_ratio`` (``objects.range_ratio``: a depth error that
+large is as likely as a lateral one of 1 mm). A landmark's centre is the point closest to
+its measured centres in the same metric (least squares; the mean when ``range_ratio`` is
+1): with depth down-weighted it is where the lines of sight of its views meet, which is
+where the graph will put it, while a mean of centres that all err in depth lies beside
+every line of sight. Within one frame the
 measurements and landmarks of an object id are matched by the Hungarian method on these
 distances, gated at ``gate * diameter`` mm; a measurement left unmatched starts a new
 landmark unless it lies within the gate of a landmark already matched in this frame
@@ -34,7 +40,9 @@ class Landmark:
         index: landmark index in the sequence.
         obj_id: object id.
         form: the object's factor form.
-        centre_sum: (3,) sum of the world centres of its measurements, mm.
+        centre_info: (3, 3) sum of the weights W_i = I - (1 - 1 / k^2) l_i l_i^T of its
+            measurements (l_i the world line of sight, k the range ratio).
+        centre_vec: (3,) sum of W_i c_i over its world centres c_i, mm.
         axis_sum: (3,) sum of the (sign-corrected) world axes of its measurements.
         R_ref: (3, 3) world rotation (model to world) of its first measurement.
         t_ref: (3,) world translation of its first measurement, mm.
@@ -44,7 +52,8 @@ class Landmark:
     index: int
     obj_id: int
     form: ObjectForm
-    centre_sum: np.ndarray
+    centre_info: np.ndarray
+    centre_vec: np.ndarray
     axis_sum: np.ndarray
     R_ref: np.ndarray
     t_ref: np.ndarray
@@ -57,8 +66,11 @@ class Landmark:
 
     @property
     def centre(self) -> np.ndarray:
-        """(3,) mean world centre, mm."""
-        return self.centre_sum / max(self.n_obs, 1)
+        """(3,) world centre, mm: argmin_x sum_i (x - c_i)^T W_i (x - c_i) (the mean of
+        the c_i when every W_i = I)."""
+        if not self.n_obs:
+            return np.zeros(3)
+        return np.linalg.solve(self.centre_info, self.centre_vec)
 
     @property
     def axis(self) -> np.ndarray:
@@ -81,6 +93,7 @@ class Observation:
         score: measurement score.
         row: index in the results file (-1 if none).
         new: this observation created the landmark.
+        range_ratio: its translation sigma along the line of sight / across it.
     """
 
     frame: int
@@ -92,6 +105,7 @@ class Observation:
     score: float
     row: int
     new: bool
+    range_ratio: float = 1.0
 
 
 def world_pose(T_wc: np.ndarray, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -109,12 +123,13 @@ def world_pose(T_wc: np.ndarray, R: np.ndarray, t: np.ndarray) -> tuple[np.ndarr
 
 
 def _new_landmark(index: int, det: PoseMeasurement, form: ObjectForm, R_w: np.ndarray, t_w: np.ndarray) -> Landmark:
-    return Landmark(index=index, obj_id=det.obj_id, form=form, centre_sum=np.zeros(3), axis_sum=np.zeros(3),
-                    R_ref=R_w, t_ref=t_w)
+    return Landmark(index=index, obj_id=det.obj_id, form=form, centre_info=np.zeros((3, 3)), centre_vec=np.zeros(3),
+                    axis_sum=np.zeros(3), R_ref=R_w, t_ref=t_w)
 
 
-def _add(lm: Landmark, frame: int, det: PoseMeasurement, T_wc: np.ndarray, new: bool) -> Observation:
-    """Canonicalize ``det`` against ``lm``, update the running means, return the observation."""
+def _add(lm: Landmark, frame: int, det: PoseMeasurement, T_wc: np.ndarray, new: bool, range_ratio: float
+         ) -> Observation:
+    """Canonicalize ``det`` against ``lm``, update its centre and mean axis, return the observation."""
     R, t = det.R, det.t
     R_w, t_w = world_pose(T_wc, R, t)
     if lm.form.kind == "snap" and not new:
@@ -125,15 +140,36 @@ def _add(lm: Landmark, frame: int, det: PoseMeasurement, T_wc: np.ndarray, new: 
     sign = 1.0
     if lm.form.flip and lm.n_obs and float(np.dot(a_w, lm.axis)) < 0:
         sign = -1.0
-    lm.centre_sum = lm.centre_sum + R_w @ lm.form.centre + t_w
+    c_w = R_w @ lm.form.centre + t_w
+    los = (c_w - T_wc[:3, 3]) / np.linalg.norm(c_w - T_wc[:3, 3])
+    W = np.eye(3) - (1.0 - range_ratio ** -2) * np.outer(los, los)
+    lm.centre_info = lm.centre_info + W
+    lm.centre_vec = lm.centre_vec + W @ c_w
     lm.axis_sum = lm.axis_sum + sign * a_w
     lm.frames.append(frame)
     return Observation(frame=frame, landmark=lm.index, R=R, t=t, sign=sign, sigma_norm=det.sigma_norm,
-                       score=det.score, row=det.row, new=new)
+                       score=det.score, row=det.row, new=new, range_ratio=range_ratio)
+
+
+def sight_distance(d: np.ndarray, los: np.ndarray, range_ratio: float) -> np.ndarray:
+    """Length of offsets with their component along a line of sight scaled by 1 / range_ratio.
+
+    Args:
+        d: (..., 3) offsets, mm.
+        los: (..., 3) unit lines of sight (broadcast against ``d``).
+        range_ratio: >= 1 (scalar or broadcast against the distances); 1 is the Euclidean
+            length.
+
+    Returns:
+        (...) distances, mm.
+    """
+    along = np.sum(d * los, axis=-1)
+    across2 = np.maximum(np.sum(d * d, axis=-1) - along ** 2, 0.0)
+    return np.sqrt(across2 + (along / range_ratio) ** 2)
 
 
 def associate(landmarks: list[Landmark], frame: int, T_wc: np.ndarray, measurements: list[PoseMeasurement],
-              forms: dict[int, ObjectForm], gate: float) -> tuple[list[Observation], int]:
+              forms: dict[int, ObjectForm], gate: float, range_ratio: float = 1.0) -> tuple[list[Observation], int]:
     """Assign one frame's measurements to landmarks (appending new ones to ``landmarks``).
 
     Args:
@@ -143,6 +179,8 @@ def associate(landmarks: list[Landmark], frame: int, T_wc: np.ndarray, measureme
         measurements: the frame's measurements (all object ids).
         forms: object id -> factor form.
         gate: gating distance as a fraction of the object's diameter.
+        range_ratio: distances along a measurement's line of sight count 1 / range_ratio
+            (1 for measurements refined on depth).
 
     Returns:
         (observations in measurement order, number of dropped duplicates).
@@ -156,12 +194,14 @@ def associate(landmarks: list[Landmark], frame: int, T_wc: np.ndarray, measureme
         form = forms[obj_id]
         g = gate * form.diameter
         cands = [lm for lm in landmarks if lm.obj_id == obj_id]
-        centres = np.array([T_wc[:3, :3] @ (measurements[i].R @ form.centre + measurements[i].t) + T_wc[:3, 3]
-                            for i in idx])
+        cam = np.array([measurements[i].R @ form.centre + measurements[i].t for i in idx])
+        centres = cam @ T_wc[:3, :3].T + T_wc[:3, 3]
+        los = cam @ T_wc[:3, :3].T / np.linalg.norm(cam, axis=1, keepdims=True)  # world frame
+        ratio = np.array([1.0 if measurements[i].depth_refined else range_ratio for i in idx])
         matched: dict[int, Landmark] = {}
         if cands:
             lm_c = np.array([lm.centre for lm in cands])
-            cost = np.linalg.norm(centres[:, None, :] - lm_c[None, :, :], axis=2)
+            cost = sight_distance(centres[:, None, :] - lm_c[None, :, :], los[:, None, :], ratio[:, None])
             rows, cols = linear_sum_assignment(np.where(cost <= g, cost, _BIG))
             for r, c in zip(rows, cols):
                 if cost[r, c] <= g:
@@ -170,15 +210,15 @@ def associate(landmarks: list[Landmark], frame: int, T_wc: np.ndarray, measureme
         for r, i in enumerate(idx):
             det = measurements[i]
             if r in matched:
-                out.append((i, _add(matched[r], frame, det, T_wc, new=False)))
+                out.append((i, _add(matched[r], frame, det, T_wc, False, float(ratio[r]))))
                 continue
-            if any(np.linalg.norm(centres[r] - lm.centre) <= g for lm in used):
+            if any(sight_distance(centres[r] - lm.centre, los[r], ratio[r]) <= g for lm in used):
                 dropped += 1
                 continue
             R_w, t_w = world_pose(T_wc, det.R, det.t)
             lm = _new_landmark(len(landmarks), det, form, R_w, t_w)
             landmarks.append(lm)
             used.append(lm)
-            out.append((i, _add(lm, frame, det, T_wc, new=True)))
+            out.append((i, _add(lm, frame, det, T_wc, True, float(ratio[r]))))
     out.sort(key=lambda x: x[0])
     return [o for _, o in out], dropped

@@ -152,6 +152,8 @@ def simulate(
     seed: Annotated[int, typer.Option("--seed")] = 0,
     rot_noise: Annotated[float, typer.Option("--rot-noise-deg", min=0)] = 3.0,
     trans_noise: Annotated[float, typer.Option("--trans-noise-mm", min=0)] = 6.0,
+    range_ratio: Annotated[float, typer.Option("--range-ratio", min=1, help="Translation noise along the "
+                                               "line of sight / across it (a PnP pose's depth errs most).")] = 1.0,
     outlier_rate: Annotated[float, typer.Option("--outlier-rate", min=0, max=1)] = 0.0,
     outlier_deg: Annotated[float, typer.Option("--outlier-deg")] = 30.0,
     outlier_mm: Annotated[float, typer.Option("--outlier-mm", min=0)] = 0.0,
@@ -175,7 +177,8 @@ def simulate(
     objects = renamed(n_objects, old_objects, "--n-objects", "--objects") or 6
     if "_" in method or not method:
         raise typer.BadParameter(f"{method!r}: non-empty, without underscores", param_hint="--method")
-    sim = S.SimConfig(rot_sigma_deg=rot_noise, trans_sigma_mm=trans_noise, outlier_rate=outlier_rate,
+    sim = S.SimConfig(rot_sigma_deg=rot_noise, trans_sigma_mm=trans_noise, range_ratio=range_ratio,
+                      outlier_rate=outlier_rate,
                       outlier_deg=outlier_deg, outlier_mm=outlier_mm, flip_rate=flip_rate, miss_rate=miss_rate,
                       joint_sigma_deg=joint_noise)
     if data is not None:

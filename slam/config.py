@@ -47,7 +47,7 @@ class RobustConfig(StrictConfig):
     """M-estimator on every object factor; ``k`` is the threshold on the norm of the
     whitened residual (in sigmas)."""
 
-    kernel: Literal["none", "huber", "cauchy"] = "none"
+    kernel: Literal["none", "huber", "cauchy"] = "cauchy"
     k: float = Field(3.0, gt=0)
 
 
@@ -74,10 +74,18 @@ class BasePriorConfig(StrictConfig):
 class ObjectsConfig(StrictConfig):
     """Object pose factor C_t -> O_k. Covariance ``weight * s * diag(rot_sigma^2 (x3),
     trans_sigma^2 (x3))`` with s = ||sigma_valid|| of the estimate (``default_sigma_norm``
-    without a sidecar): the paper's diag(||sigma_valid||) with units attached."""
+    without a sidecar): the paper's diag(||sigma_valid||) with units attached.
+
+    ``range_ratio``: the translation sigma along the camera's line of sight to the object
+    is ``range_ratio`` times the sigma across it (1 = isotropic, the paper's). A pose from
+    2D keypoints (PnP) knows the object's depth far worse than its image position: the
+    line of sight of each view constrains the position, and views from other directions
+    fix the depth. The association gate measures distances along the line of sight in
+    the same units (divided by ``range_ratio``)."""
 
     rot_sigma_deg: float = Field(3.0, gt=0)
     trans_sigma_mm: float = Field(6.0, gt=0)
+    range_ratio: float = Field(30.0, ge=1)
     weight: float = Field(1.0, gt=0)
     default_sigma_norm: float = Field(1.0, gt=0)
     drop_no_valid_axis: bool = True  # skip estimates whose sidecar has no valid axis (s = inf)

@@ -17,13 +17,17 @@ Factors:
   cameras so that iSAM2's Bayes tree is a path and an update re-eliminates a few
   cliques instead of every camera's (each camera sees every landmark).
 - object, SE(3): ``BetweenFactorPose3(C_t, O_k, T_cm)``, covariance
-  ``weight * s * diag(sr^2 x3, st^2 x3)`` with s = ||sigma_valid||.
+  ``weight * s * diag(sr^2 x3, st^2 x3)`` with s = ||sigma_valid||; with
+  ``objects.range_ratio`` k > 1 the translation block is ``st^2 R^T (I + (k^2 - 1) l l^T) R``
+  (l the unit line of sight to the object's centre in the camera, R the measured
+  rotation: the factor's translation error is in the measured object frame), sigma k st
+  along l.
 - object, two-point: for the camera-frame points p_c = R c + t and p_a = R (c + s u a) + t
   (c centre, a axis, u unit, s = +-1 the side) a ``BearingRangeFactor3D(C_t, O_kc|O_ka)``
-  each: bearing and range of the point with sigmas (sigma / r, sigma / r, sigma),
-  which is isotropic position noise sigma to first order (sigma_c = sqrt(weight s) st,
-  sigma_a = sqrt(weight s) sqrt(st^2 + (u sr)^2)). No factor involves a rotation about
-  the axis, so it stays free.
+  each: bearing and range of the point with sigmas (sigma / r, sigma / r, k sigma),
+  which is position noise sigma across the line of sight and k sigma along it to first
+  order (sigma_c = sqrt(weight s) st, sigma_a = sqrt(weight s) sqrt(st^2 + (u sr)^2)). No
+  factor involves a rotation about the axis, so it stays free.
 
 Robust kernels (Huber, Cauchy) wrap every object factor. Solvers: batch
 Levenberg-Marquardt, and iSAM2 with one update per frame followed by a few updates at
@@ -144,26 +148,49 @@ def base_graph(cfg: SlamConfig) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Value
     return g, v
 
 
-def _point_factor(ck: int, key: int, p: np.ndarray, sigma: float, cfg: SlamConfig) -> gtsam.NonlinearFactor:
+def _point_factor(ck: int, key: int, p: np.ndarray, sigma: float, range_sigma: float, cfg: SlamConfig
+                  ) -> gtsam.NonlinearFactor:
     r = math.sqrt(float(p @ p))
     if r < 1e-6:
         raise ValueError("an object point at the camera centre has no bearing")
-    model = gtsam.noiseModel.Diagonal.Sigmas(np.array([sigma / r, sigma / r, sigma]))
+    model = gtsam.noiseModel.Diagonal.Sigmas(np.array([sigma / r, sigma / r, range_sigma]))
     return gtsam.BearingRangeFactor3D(ck, key, gtsam.Unit3(p / r), r, _robust(model, cfg))
+
+
+def pose_covariance(R: np.ndarray, centre_cam: np.ndarray, sr: float, st: float, range_ratio: float) -> np.ndarray:
+    """Covariance of an SE(3) object factor (see the module docstring).
+
+    Args:
+        R: (3, 3) measured model-to-camera rotation.
+        centre_cam: (3,) the object's centre in the camera frame, mm.
+        sr: rotation sigma, rad. st: translation sigma across the line of sight, mm.
+        range_ratio: sigma along the line of sight / st (>= 1).
+
+    Returns:
+        (6, 6) covariance in the tangent space of the measured pose, [rot rad; trans mm].
+    """
+    cov = np.diag(_six(sr, st) ** 2)
+    los = np.asarray(centre_cam, float) / np.linalg.norm(centre_cam)
+    cov[3:, 3:] = st ** 2 * R.T @ (np.eye(3) + (range_ratio ** 2 - 1.0) * np.outer(los, los)) @ R
+    return cov
 
 
 def object_factors(obs: Observation, lm: Landmark, cfg: SlamConfig) -> list[gtsam.NonlinearFactor]:
     """The factors of one observation (see the module docstring)."""
     ck = camera_key(obs.frame)
     sr, st = object_sigmas(cfg, obs.sigma_norm)
+    k = obs.range_ratio
     f = lm.form
+    pc = obs.R @ f.centre + obs.t
     if f.kind in ("pose", "snap"):
-        model = gtsam.noiseModel.Diagonal.Sigmas(_six(sr, st))
+        model = (gtsam.noiseModel.Diagonal.Sigmas(_six(sr, st)) if k == 1.0 else
+                 gtsam.noiseModel.Gaussian.Covariance(pose_covariance(obs.R, pc, sr, st, k)))
         return [gtsam.BetweenFactorPose3(ck, pose_key(lm.index), pose3(make_T(obs.R, obs.t)), _robust(model, cfg))]
-    out = [_point_factor(ck, centre_key(lm.index), obs.R @ f.centre + obs.t, st, cfg)]
+    out = [_point_factor(ck, centre_key(lm.index), pc, st, k * st, cfg)]
     if f.kind == "axis":
         pa = obs.R @ (f.centre + obs.sign * f.unit * f.axis) + obs.t
-        out.append(_point_factor(ck, axis_key(lm.index), pa, float(np.hypot(st, f.unit * sr)), cfg))
+        out.append(_point_factor(ck, axis_key(lm.index), pa, float(np.hypot(st, f.unit * sr)),
+                                 float(np.hypot(k * st, f.unit * sr)), cfg))
     return out
 
 

@@ -154,7 +154,8 @@ def load_frames(data: Path, split: str, results: Path, ests: list[bop.Estimate],
                 u = uncs[i] if uncs is not None else None
                 dets.append(PoseMeasurement(obj_id=e.obj_id, R=orthonormalize(e.R), t=e.t, score=e.score,
                                       sigma_norm=u.sigma_valid_norm if u else cfg.objects.default_sigma_norm,
-                                      valid_axes=u.valid_axes if u else None, row=i))
+                                      valid_axes=u.valid_axes if u else None, row=i,
+                                      depth_refined=bool(u and u.depth_refined)))
                 t_img = e.time
             frames.append(Frame(im_id=im, T_wc=T_wc, cov=cov, measurements=tuple(dets), time=t_img))
         by_scene[s] = frames

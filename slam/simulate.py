@@ -4,8 +4,10 @@ outliers, symmetric flips, missed measurements and noisy joint readings.
 A scene is either synthetic (a Panda scan over objects on a table, :func:`synthetic_scene`)
 or the ground truth of an existing scan (:func:`scene_from_dataset`). Detections are the
 true model-to-camera poses perturbed in the model (body) frame,
-``R R(w), t + R v`` with ``[w; v] ~ N(0, s diag(sr^2 x3, st^2 x3))`` (the noise the
-object factors assume), s = ||sigma_valid|| drawn per measurement; symmetric objects
+``R R(w), t + R v`` with ``[w; v] ~ N(0, s diag(sr^2 x3, st^2 x3))``, s = ||sigma_valid||
+drawn per measurement, and with ``range_ratio`` k > 1 the component of ``R v`` along the
+camera's line of sight to the object scaled by k (the noise the object factors assume
+with ``objects.range_ratio`` k; a PnP pose's depth errs most); symmetric objects
 are reported as a random symmetric equivalent T S; an outlier is turned by
 ``outlier_deg`` about a random axis and shifted by ``outlier_mm``. Joint readings get
 N(0, joint_sigma) noise, so the camera poses from FK are off as a real robot's.
@@ -42,7 +44,8 @@ class SimConfig:
     """Noise of simulated measurements (mm, deg)."""
 
     rot_sigma_deg: float = 3.0  # per-axis rotation noise at s = 1
-    trans_sigma_mm: float = 6.0  # per-axis translation noise at s = 1
+    trans_sigma_mm: float = 6.0  # per-axis translation noise at s = 1 (across the line of sight)
+    range_ratio: float = 1.0  # translation noise along the line of sight / across it
     sigma_norm: tuple[float, float] = (0.5, 1.5)  # range of s = ||sigma_valid|| per measurement
     outlier_rate: float = 0.0
     outlier_deg: float = 30.0
@@ -193,7 +196,9 @@ def noisy_measurement(rng: np.random.Generator, T_cm: np.ndarray, info: bop.Mode
     w = rng.normal(size=3) * np.deg2rad(sim.rot_sigma_deg) * math.sqrt(s)
     v = rng.normal(size=3) * sim.trans_sigma_mm * math.sqrt(s)
     R = T_cm[:3, :3] @ Rotation.from_rotvec(w).as_matrix()
-    t = T_cm[:3, 3] + T_cm[:3, :3] @ v
+    d = T_cm[:3, :3] @ v
+    los = T_cm[:3, 3] / np.linalg.norm(T_cm[:3, 3])
+    t = T_cm[:3, 3] + d + (sim.range_ratio - 1.0) * float(d @ los) * los
     if outlier:
         ax = rng.normal(size=3)
         R = Rotation.from_rotvec(ax / np.linalg.norm(ax) * np.deg2rad(sim.outlier_deg)).as_matrix() @ R

@@ -244,7 +244,8 @@ def refine_sequence(frames: list[Frame], forms: dict[int, ObjectForm], cfg: Slam
                 for d in fr.measurements if _keep(d, cfg)]
         skipped += len(fr.measurements) - len(dets)
         t0 = time.perf_counter()
-        obs, n_dup = associate(landmarks, i, fr.T_wc, dets, forms, cfg.association.gate)
+        obs, n_dup = associate(landmarks, i, fr.T_wc, dets, forms, cfg.association.gate,
+                               cfg.objects.range_ratio)
         g, v = G.frame_graph(i, fr.T_wc, fr.cov, obs, landmarks, cfg, frames[i - 1].T_wc if i else None)
         dropped += n_dup
         per_frame.append(obs)

@@ -26,6 +26,8 @@ class PoseMeasurement:
             valid axis).
         valid_axes: (3,) bool, or None.
         row: index in the results file (-1 if none).
+        depth_refined: refined on the depth image (its translation sigma is isotropic;
+            else ``objects.range_ratio`` stretches it along the line of sight).
     """
 
     obj_id: int
@@ -35,6 +37,7 @@ class PoseMeasurement:
     sigma_norm: float = 1.0
     valid_axes: np.ndarray | None = None
     row: int = -1
+    depth_refined: bool = False
 
 
 @dataclass(frozen=True)

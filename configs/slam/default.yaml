@@ -5,7 +5,7 @@ solver:
   isam2: {relinearize_rot_deg: 0.5, relinearize_trans_mm: 2.0, relinearize_skip: 10,
           final_updates: 5, final_scale: 0.001}
   batch: {max_iterations: 100, relative_error_tol: 1.0e-10, absolute_error_tol: 1.0e-10}
-robust: {kernel: none, k: 3.0}  # none | huber | cauchy; k in sigmas of the whitened residual
+robust: {kernel: cauchy, k: 3.0}  # none | huber | cauchy; k in sigmas of the whitened residual
 camera:                         # factor B -> C_t
   noise: fk                     # fk: joint noise through the FK Jacobian + floor | fixed
   joint_sigma_deg: 0.02
@@ -17,6 +17,8 @@ base_prior: {rot_sigma_deg: 1.0e-4, trans_sigma_mm: 1.0e-3}
 objects:                        # factor C_t -> O_k: weight * s * diag(rot^2, trans^2), s = ||sigma_valid||
   rot_sigma_deg: 3.0
   trans_sigma_mm: 6.0
+  range_ratio: 30.0             # trans sigma along the line of sight / across it for PnP (RGB) poses; poses
+                                # refined on depth (sidecar depth_refined) get 1. 1 everywhere = the paper's
   weight: 1.0
   default_sigma_norm: 1.0       # s without an uncertainty sidecar
   drop_no_valid_axis: true

@@ -60,6 +60,9 @@ class Uncertainty:
     sigma: (3,) per-axis sigma = exp(log-sigma) for the x, y, z primitives.
     valid_axes: (3,) bool, sigma < sigma_o. sigma_valid_norm: ||sigma[valid]||
     (inf when no axis is valid). keypoints: (3, 14, 2) predicted keypoints in px.
+    depth_refined: the pose was refined on the depth image (ICP); a pose from PnP on the
+    keypoints alone knows the object's depth far worse than its image position
+    (``slam``'s ``objects.range_ratio``). Optional in the file, false when absent.
     """
 
     scene_id: int
@@ -69,6 +72,7 @@ class Uncertainty:
     valid_axes: np.ndarray
     sigma_valid_norm: float
     keypoints: np.ndarray
+    depth_refined: bool = False
 
 
 def parse_results_name(path: str | Path) -> tuple[str, str, str]:
@@ -278,8 +282,16 @@ def write_uncertainty(path: str | Path, results_file: str, records: list[Uncerta
             "valid_axes": [bool(v) for v in np.asarray(u.valid_axes).reshape(3)],
             "sigma_valid_norm": float(u.sigma_valid_norm) if math.isfinite(u.sigma_valid_norm) else None,
             "keypoints": np.round(kp, 4).tolist(),
+            "depth_refined": bool(u.depth_refined),
         })
     write_json(path, {"results": str(results_file), "estimates": est})
+
+
+def _optional_bool(r: dict, key: str, path: Path, f: str) -> bool:
+    v = r.get(key, False)
+    if not isinstance(v, bool):
+        raise FormatError(path, f"{f}.{key}", f"expected true or false, got {v!r}")
+    return v
 
 
 def read_uncertainty(path: str | Path, estimates: list[Estimate] | None = None) -> list[Uncertainty]:
@@ -321,6 +333,7 @@ def read_uncertainty(path: str | Path, estimates: list[Estimate] | None = None) 
             valid_axes=np.array(valid, bool),
             sigma_valid_norm=math.inf if svn is None else as_float(svn, path, f"{f}.sigma_valid_norm"),
             keypoints=as_array(require(r, "keypoints", path, f), (3, 14, 2), path, f"{f}.keypoints"),
+            depth_refined=_optional_bool(r, "depth_refined", path, f),
         )
         if estimates is not None:
             if i >= len(estimates):

@@ -3,6 +3,7 @@ run folder, resume after an interruption, results readable by evaluation, clear 
 
 from __future__ import annotations
 
+import re
 import subprocess
 from pathlib import Path
 
@@ -109,6 +110,9 @@ def test_predict_writes_results_and_uncertainty_that_evaluation_reads(crop_set, 
     for e, u in zip(ests, unc, strict=True):
         assert np.all(u.valid_axes) and u.sigma_valid_norm == pytest.approx(np.linalg.norm(u.sigma))
         assert 0 < e.score <= 1 and e.time > 0
+    # the sidecar marks the poses ICP refined: as many as predict reports, none without --icp
+    n_icp = int(re.search(r"\((\d+) refined by ICP\)", r.stdout).group(1)) if extra else 0
+    assert sum(u.depth_refined for u in unc) == n_icp
     times = {}
     for e in ests:
         times.setdefault((e.scene_id, e.im_id), set()).add(e.time)

@@ -29,11 +29,12 @@ def _slam(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
 
 @pytest.fixture(scope="module")
 def simdata(tmp_path_factory) -> Path:
-    """A simulated scan (4 objects, 10 frames, noisy joints), written once."""
+    """A simulated scan (4 objects, 10 frames, noisy joints, PnP-like noise: 10 x larger
+    along the line of sight), written once."""
     d = tmp_path_factory.mktemp("sim")
     mp = pytest.MonkeyPatch()
     mp.setattr(sys, "argv", ["slam", "simulate", "--out", str(d), "--n-objects", str(N_OBJ), "--frames",
-                             str(N_FRAMES), "--seed", "4", "--joint-noise-deg", "0.02"])
+                             str(N_FRAMES), "--seed", "4", "--joint-noise-deg", "0.02", "--range-ratio", "10"])
     with pytest.raises(SystemExit) as e:
         cli.main()
     mp.undo()
@@ -51,6 +52,21 @@ def _centre_errors(data: Path, results: Path) -> list[float]:
     return out
 
 
+def test_isotropic_factors_lose_on_depth_errors(simdata, tmp_path, monkeypatch, capsys):
+    """The paper's isotropic object factor (objects.range_ratio 1) on the same PnP-like
+    noise: its gate splits instances whose depths disagree, and its mean keeps the depth
+    error; the default (line of sight) factor's error is less than half of it."""
+    single = simdata / "sim_sim-test.csv"
+    errs = {}
+    for k in ("1", "30"):
+        out = tmp_path / f"k{k}_sim-test.csv"
+        code, _, err = _slam(monkeypatch, capsys, "refine", "--dataset", simdata, "--results", single, "--out", out,
+                             "--set", f"objects.range_ratio={k}", "--quiet")
+        assert code == 0, err
+        errs[k] = np.mean(_centre_errors(simdata, out))
+    assert errs["30"] < 0.5 * errs["1"]
+
+
 def test_refine_end_to_end(simdata, tmp_path, monkeypatch, capsys):
     single = simdata / "sim_sim-test.csv"
     out = tmp_path / "simslam_sim-test.csv"
@@ -60,9 +76,10 @@ def test_refine_end_to_end(simdata, tmp_path, monkeypatch, capsys):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporaries left
     refined = bop.read_results(out)
     assert len(refined) == N_FRAMES * N_OBJ  # every landmark in every frame
-    # one time per image, the BOP19 rule (read_results checks it); refinement beats single view
-    # by ~1/sqrt(10) on average; require less than 0.7 of the single-view error
-    assert np.mean(_centre_errors(simdata, out)) < 0.7 * np.mean(_centre_errors(simdata, single))
+    # one time per image, the BOP19 rule (read_results checks it). Single views err ~60 mm in
+    # depth (10 x 6 mm); the graph crosses 10 lines of sight that err ~6 mm across: require
+    # less than 0.35 of the single-view error
+    assert np.mean(_centre_errors(simdata, out)) < 0.35 * np.mean(_centre_errors(simdata, single))
     world = json.loads((tmp_path / "simslam_sim-test.world.json").read_text())
     scene = world["scenes"]["1"]
     assert scene["camera_source"] == "fk" and len(scene["cameras"]) == N_FRAMES

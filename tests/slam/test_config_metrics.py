@@ -27,6 +27,9 @@ def test_overrides_and_errors_name_the_field(tmp_path):
     bad.write_text("objects: {rot_sigma_deg: -1}\n")
     with pytest.raises(ConfigError, match=r"bad.yaml: field 'objects.rot_sigma_deg'"):
         load_config(bad)
+    bad.write_text("objects: {range_ratio: 0.5}\n")  # below 1 the depth would be trusted more than the image
+    with pytest.raises(ConfigError, match=r"bad.yaml: field 'objects.range_ratio'"):
+        load_config(bad)
     bad.write_text("solver: {mode: fast}\n")
     with pytest.raises(ConfigError, match=r"field 'solver.mode'"):
         load_config(bad)

@@ -292,8 +292,9 @@ def test_fk_camera_covariance_is_the_joint_noise_propagation_plus_floor():
 
 
 def test_sigma_valid_norm_weights_the_views():
-    """Covariance s diag(...): two views of an object, exact rotations, positions 12 mm
-    apart with s = 0.5 and s = 2: the estimate is the information-weighted mean,
+    """Covariance s diag(...) (isotropic, no robust kernel): two views of an object, exact
+    rotations, positions 12 mm apart with s = 0.5 and s = 2: the estimate is the
+    information-weighted mean,
     t = (t1 / s1 + t2 / s2) / (1 / s1 + 1 / s2), i.e. 12 * (1/2) / (2 + 1/2) = 2.4 mm from t1."""
     rng = np.random.default_rng(3)
     T_wc = _cameras(2, rng)
@@ -302,7 +303,7 @@ def test_sigma_valid_norm_weights_the_views():
     d1 = replace(_observe(T_wc[0], A, 5), sigma_norm=0.5)
     d2 = replace(_observe(T_wc[1], A @ make_T(np.eye(3), A[:3, :3].T @ shift), 5), sigma_norm=2.0)
     cfg = load_config(None, **{"solver.mode": "batch", "camera.noise": "fixed", "camera.rot_sigma_deg": 1e-5,
-                               "camera.trans_sigma_mm": 1e-4})
+                               "camera.trans_sigma_mm": 1e-4, "objects.range_ratio": 1.0, "robust.kernel": "none"})
     frames = _frames(T_wc, [[d1], [d2]], cfg)
     (lm,) = refine_sequence(frames, resolve_forms(INFOS, frames, cfg), cfg).landmarks
     np.testing.assert_allclose(lm.t, A[:3, 3] + 2.4 / 12.0 * shift, atol=1e-4)
@@ -352,3 +353,102 @@ def test_structural_chain_factor_does_not_move_the_optimum():
            for cfg in (load_config(None, **{"solver.mode": "batch", "solver.chain_sigma": s}) for s in (0.0, 1e4))]
     for x, y in zip(res[0].landmarks, res[1].landmarks):
         assert np.linalg.norm(x.t - y.t) < 1e-6 and _angle_deg(x.R, y.R) < 1e-6
+
+
+# --------------------------------------------------------------------------- line of sight
+def test_sight_distance_scales_only_the_component_along_the_line_of_sight():
+    """d = 3 across + 40 along a unit line of sight, ratio 10: sqrt(3^2 + (40 / 10)^2) = 5;
+    ratio 1 is the Euclidean length sqrt(3^2 + 40^2)."""
+    from slam.association import sight_distance
+
+    los = np.array([0.0, 0.6, 0.8])
+    across = np.array([1.0, 0.0, 0.0])
+    d = 3.0 * across + 40.0 * los
+    assert sight_distance(d, los, 10.0) == pytest.approx(5.0)
+    assert sight_distance(d, los, 1.0) == pytest.approx(np.hypot(3.0, 40.0))
+    assert sight_distance(np.stack([d, 40.0 * los]), los, np.array([10.0, 40.0])) == pytest.approx([5.0, 1.0])
+
+
+def test_pose_covariance_stretches_the_line_of_sight_in_the_measured_object_frame():
+    """Translation block: eigenvalue (k st)^2 on R^T l (l the camera's unit line of sight to
+    the centre), st^2 across; rotation block sr^2 I."""
+    R = Rotation.from_rotvec([0.3, -0.5, 0.9]).as_matrix()
+    c = np.array([40.0, -30.0, 500.0])
+    cov = G.pose_covariance(R, c, 0.02, 6.0, 30.0)
+    np.testing.assert_allclose(cov[:3, :3], 0.02 ** 2 * np.eye(3), atol=1e-15)
+    assert np.abs(cov[:3, 3:]).max() == 0.0
+    w, V = np.linalg.eigh(cov[3:, 3:])
+    np.testing.assert_allclose(w, [36.0, 36.0, 36.0 * 900.0], rtol=1e-9)
+    l_obj = R.T @ c / np.linalg.norm(c)
+    assert abs(float(V[:, 2] @ l_obj)) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("kind", [5, 1])  # pose form (asymmetric), axis form (continuous z)
+def test_views_with_depth_errors_meet_where_their_lines_of_sight_cross(kind):
+    """Two views ~60 deg apart, exact rotations, each centre off by a depth error along its
+    own line of sight (+60 mm, -40 mm). With range_ratio k the optimum is the truth up to
+    O(error / k^2) (both lines pass through it): < 0.05 mm at k = 100. The isotropic
+    factor (k = 1) puts it between the two measured centres instead, > 10 mm off. The
+    association joins them in both cases (gate 3 diameters)."""
+    rng = np.random.default_rng(8)
+    T_wc = _cameras(2, rng)
+    A = make_T(Rotation.random(random_state=2).as_matrix(), TARGET)
+    dets = []
+    for T, err in zip(T_wc, (60.0, -40.0)):
+        d = _observe(T, A, kind)
+        dets.append([replace(d, t=d.t + err * d.t / np.linalg.norm(d.t))])
+    centre = {}
+    for k in (100.0, 1.0):
+        cfg = load_config(None, **{"solver.mode": "batch", "camera.noise": "fixed", "camera.rot_sigma_deg": 1e-5,
+                                   "camera.trans_sigma_mm": 1e-4, "objects.range_ratio": k, "robust.kernel": "none",
+                                   "association.gate": 3.0})
+        frames = _frames(T_wc, dets, cfg)
+        (lm,) = refine_sequence(frames, resolve_forms(INFOS, frames, cfg), cfg).landmarks
+        centre[k] = lm.t + lm.R @ (lm.form.centre if kind == 1 else np.zeros(3))
+    assert np.linalg.norm(centre[100.0] - TARGET) < 0.05
+    assert np.linalg.norm(centre[1.0] - TARGET) > 10.0
+
+
+def test_depth_refined_measurements_stay_isotropic():
+    """A measurement refined on depth gets range ratio 1 whatever objects.range_ratio says:
+    two depth-refined views with the depth errors above land between the measured centres
+    (the isotropic optimum, the mean here: s = 1 each), not on the lines' crossing."""
+    rng = np.random.default_rng(8)
+    T_wc = _cameras(2, rng)
+    A = make_T(Rotation.random(random_state=2).as_matrix(), TARGET)
+    dets, world = [], []
+    for T, err in zip(T_wc, (60.0, -40.0)):
+        d = _observe(T, A, 5)
+        d = replace(d, t=d.t + err * d.t / np.linalg.norm(d.t), depth_refined=True)
+        dets.append([d])
+        world.append(T[:3, :3] @ d.t + T[:3, 3])
+    cfg = load_config(None, **{"solver.mode": "batch", "camera.noise": "fixed", "camera.rot_sigma_deg": 1e-5,
+                               "camera.trans_sigma_mm": 1e-4, "objects.range_ratio": 100.0,
+                               "robust.kernel": "none", "association.gate": 3.0})
+    frames = _frames(T_wc, dets, cfg)
+    (lm,) = refine_sequence(frames, resolve_forms(INFOS, frames, cfg), cfg).landmarks
+    np.testing.assert_allclose(lm.t, np.mean(world, axis=0), atol=1e-3)
+
+
+def test_association_centre_is_where_the_lines_of_sight_meet():
+    """The front end's landmark centre with range ratio k: argmin sum (x - c_i)^T W_i (x - c_i);
+    for two views whose centres err only in depth it is the crossing of their lines of
+    sight up to O(error / k^2); with k = 1 it is the mean of the centres."""
+    from slam.association import Landmark
+    from slam.forms import object_form
+
+    rng = np.random.default_rng(8)
+    T_wc = _cameras(2, rng)
+    A = make_T(np.eye(3), TARGET)
+    forms = {5: object_form(INFOS[5])}
+    for k, want in ((1e3, None), (1.0, "mean")):
+        landmarks: list[Landmark] = []
+        cs = []
+        for i, (T, err) in enumerate(zip(T_wc, (60.0, -40.0))):
+            d = _observe(T, A, 5)
+            d = replace(d, t=d.t + err * d.t / np.linalg.norm(d.t))
+            cs.append(T[:3, :3] @ (d.R @ forms[5].centre + d.t) + T[:3, 3])
+            associate(landmarks, i, T, [d], forms, gate=3.0, range_ratio=k)
+        (lm,) = landmarks
+        expect = np.mean(cs, axis=0) if want == "mean" else A[:3, :3] @ forms[5].centre + TARGET
+        np.testing.assert_allclose(lm.centre, expect, atol=0.01)

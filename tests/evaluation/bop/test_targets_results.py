@@ -120,6 +120,28 @@ def test_uncertainty_sidecar_round_trip_and_consistency(tmp_path):
         bop.read_uncertainty(side, ests + ests[:1])
 
 
+def test_uncertainty_sidecar_depth_refined_is_optional_and_checked(tmp_path):
+    import json
+
+    ests = _ests()
+    res = tmp_path / "prima6d_lmo-test.csv"
+    bop.write_results(res, ests)
+    side = bop.uncertainty_path(res)
+    recs = [_unc(e, k) for k, e in enumerate(ests)]
+    recs[2] = Uncertainty(**{**recs[2].__dict__, "depth_refined": True})
+    bop.write_uncertainty(side, res.name, recs)
+    assert [u.depth_refined for u in bop.read_uncertainty(side, ests)] == [False, False, True, False]
+    d = json.loads(side.read_text())
+    for r in d["estimates"]:  # a sidecar written before the field existed
+        del r["depth_refined"]
+    side.write_text(json.dumps(d))
+    assert not any(u.depth_refined for u in bop.read_uncertainty(side, ests))
+    d["estimates"][1]["depth_refined"] = "yes"
+    side.write_text(json.dumps(d))
+    with pytest.raises(FormatError, match=r"estimates\[1\]\.depth_refined"):
+        bop.read_uncertainty(side, ests)
+
+
 def test_targets_path_follows_the_bop_rule(tmp_path):
     # BOP: DATASET/{split type}_targets_{protocol}.json, the split type being the split
     # name before its first underscore (T-LESS's test_primesense is a test split)
