@@ -1,12 +1,15 @@
 """Sim-to-real check: train on synthetic renders of the real LM-O models, test on real LM-O.
 
-    python benchmarks/lmo_real.py [--lmo ../shared/datasets/lmo-dev] [--objects 1,8,10]
-                                  [--scenes 40] [--config configs/model/tiny.yaml] [--epochs 30]
+    python benchmarks/lmo_real.py [--lmo ../shared/datasets/lmo-dev] [--obj-ids 1,8,10]
+                                  [--scenes 8] [--config configs/model/cpu.yaml] [--epochs 12]
                                   [--out out/lmo-real]
 
 1. ``datagen render --objects LMO`` with LM-O's models (vertex colours) and field of view
    (configs/datagen/lmo-train.yaml) -> OUT/synth/train_pbr;
-2. ``model train`` (tiny config) on those renders;
+2. ``model train`` (the CPU recipe by default) on those renders; with crops rendered on the
+   fly (``data.source: online | mix``) the online camera, distances and elevations are
+   those of configs/datagen/lmo-train.yaml's camera (``--set data.online.*``), and the
+   renders of step 1 are their backgrounds;
 3. a copy of the real test images with ``datagen gtinfo`` (visible masks and
    scene_gt_info from the GT poses and the real depth, as bop_toolkit's calc_gt_info),
    since the sample ships without them and GT detections need the visible boxes;
@@ -52,19 +55,37 @@ def real_copy(lmo: Path, dst: Path, obj_ids: list[int]) -> None:
     tmp.rename(dst)
 
 
+def online_camera(model_config: Path) -> list[str]:
+    """``--set`` overrides that give the online crop source LM-O's camera and distances (the
+    camera block of configs/datagen/lmo-train.yaml); none when the config trains on the
+    dataset only."""
+    from datagen.config import load_config as datagen_config
+    from datagen.pipeline import camera_matrix
+    from model.config import load_config as load_model_config
+
+    if load_model_config(model_config).data.source == "dataset":
+        return []
+    dc = datagen_config(REPO / "configs" / "datagen" / "lmo-train.yaml")
+    width, height, K = camera_matrix(dc)
+    sets = {"width": width, "height": height, "fx": float(K[0, 0]),
+            "distance": list(dc.camera.distance), "elevation": list(dc.camera.elevation)}
+    return [a for k, v in sets.items() for a in ("--set", f"data.online.{k}={json.dumps(v)}")]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--lmo", type=Path, default=REPO.parent / "shared" / "datasets" / "lmo-dev")
     ap.add_argument("--obj-ids", default="1,8,10", help="LM-O object ids (1 ape, 8 driller, 10 eggbox, ...)")
-    ap.add_argument("--scenes", type=int, default=40, help="synthetic training scenes (5 images each)")
-    ap.add_argument("--config", type=Path, default=REPO / "configs" / "model" / "tiny.yaml")
-    ap.add_argument("--epochs", type=int, default=30, help="pose network epochs (the demo's 30)")
+    ap.add_argument("--scenes", type=int, default=8, help="synthetic training scenes (5 images each)")
+    ap.add_argument("--config", type=Path, default=REPO / "configs" / "model" / "cpu.yaml")
+    ap.add_argument("--epochs", type=int, default=12, help="pose network epochs (the demo's 12)")
     ap.add_argument("--out", type=Path, default=REPO / "out" / "lmo-real")
     args = ap.parse_args()
     out: Path = args.out
     ids = [int(o) for o in args.obj_ids.split(",")]
     synth, real, run = out / "synth", out / "lmo", out / "run"
     csv, ev = out / "prima6d_lmo-test.csv", out / "eval"
+    online = online_camera(args.config)
     # render, train and gtinfo (no outputs listed) always run and skip their own complete work;
     # predict and evaluate run when their outputs are missing
     stages = [
@@ -74,7 +95,7 @@ def main() -> None:
                                      str(REPO / "configs" / "datagen" / "lmo-train.yaml"), "--resume"), ()),
         Stage("model train", "", (console_script("model"), "train", "--dataset", str(synth), "--split", "train_pbr", "--run",
                                   str(run), "--obj-ids", args.obj_ids, "--config", str(args.config), "--no-segnet",
-                                  "--resume", "--epochs", str(args.epochs)), ()),
+                                  "--resume", "--epochs", str(args.epochs), *online), ()),
         Stage("datagen gtinfo", "", (console_script("datagen"), "gtinfo", "--dataset", str(real), "--split", "test"), ()),
         Stage("model predict", "", (console_script("model"), "predict", "--dataset", str(real), "--split", "test", "--run",
                                     str(run), "--out", str(csv), "--detections", "gt", "--sigma-o", "inf"), (csv,)),

@@ -11,10 +11,18 @@ and its own progress bar shows while it runs):
 6. ``slam refine``      graph optimization of 4           -> ``OUT/results/slamrgb_builtin-test.csv``
 7. ``slam refine``      graph optimization of 5           -> ``OUT/results/slamrgbd_builtin-test.csv``
 8. ``evaluate``         BOP19 + ADD(-S) + AUC of 4-7      -> ``OUT/eval/NAME/scores.json``
-9. ``evaluate calibration`` of 4                          -> ``OUT/eval/calibration``
+9. ``evaluate calibration`` of the every-axis RGB views   -> ``OUT/eval/calibration``
 
-then the table (``OUT/report.md``, ``OUT/report.json``, printed) and a picture of a scan
-frame with its labels (``OUT/plots/scan_labels.png``). ``OUT/stages.json`` records
+When ``model.sigma_o`` is not infinite (calibrated or a number), stage 4 keeps the valid
+axes only (Algorithm 1) and two more stages run it with every axis: ``model predict
+--sigma-o inf`` -> ``OUT/results/prima6dfull_builtin-test.csv`` and its ``evaluate``;
+stage 9 then reads that file (every estimate has all three sigmas).
+
+Then the tables (``OUT/report.md``, ``OUT/report.json``, printed): the scores of 4-7, and
+per object the AR of each method (with the every-axis run) and Spearman's rho of sigma
+against the keypoint error per axis, i.e. the paper's three effects (sigma ranks error,
+valid axes beat all axes, the graph beats single views); and a picture of a scan frame
+with its labels (``OUT/plots/scan_labels.png``). ``OUT/stages.json`` records
 each finished stage with its command and wall time; a second run skips those, and the
 stages that write many files (render, scan, train) resume their own unfinished work. The
 config used is kept in ``OUT/demo.json``; another config in the same folder is refused.
@@ -23,6 +31,7 @@ config used is kept in ``OUT/demo.json``; another config in the same folder is r
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -31,6 +40,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from evaluation import bop
 from evaluation.bop import atomic_path
 from evaluation.bop.atomic import write_text
@@ -38,8 +49,9 @@ from prima6d_common.tmpfiles import clean_stale
 
 from .config import DemoConfig
 
-__all__ = ["CHAINS", "COLUMNS", "DATASET", "ROWS", "Stage", "StageError", "console_script", "evaluate_stage",
-           "execute", "plan", "predict_stage", "report", "result_path", "run", "sample_figure"]
+__all__ = ["CHAINS", "COLUMNS", "DATASET", "FULL", "ROWS", "Stage", "StageError", "console_script",
+           "evaluate_stage", "execute", "full_axis_run", "object_table", "plan", "predict_stage", "report",
+           "result_path", "run", "sample_figure"]
 
 DATASET = "builtin"  # the dataset folder's name, and so the DATASET of the result file names
 #: (single-view method, its refined method, ICP on depth, measurements) of the two chains
@@ -47,6 +59,8 @@ CHAINS = (("prima6drgb", "slamrgb", False, "RGB"), ("prima6drgbd", "slamrgbd", T
 #: (result method, measurements, optimization) of the table's rows
 ROWS = tuple(row for single, refined, _, meas in CHAINS
              for row in ((single, meas, "single view"), (refined, meas, "graph")))
+#: the RGB single views with every axis (run when model.sigma_o is not infinite)
+FULL = "prima6dfull"
 #: scores.json keys of the table's columns and their headers
 COLUMNS = (("bop19_average_recall_vsd", "AR_vsd"), ("bop19_average_recall_mssd", "AR_mssd"),
            ("bop19_average_recall_mspd", "AR_mspd"), ("bop19_average_recall", "AR"),
@@ -106,6 +120,8 @@ def plan(cfg: DemoConfig, out: Path) -> list[Stage]:
               (run / "run.json",)),
     ]
     stages += [predict_stage(cfg, out, single, m.sigma_o, icp) for single, _, icp, _ in CHAINS]
+    if full_axis_run(cfg):
+        stages.append(predict_stage(cfg, out, FULL, math.inf))
     for single, refined, _, _ in CHAINS:
         stages.append(Stage(
             f"refine-{refined}", f"graph optimization of {single} (slam refine)",
@@ -113,12 +129,21 @@ def plan(cfg: DemoConfig, out: Path) -> list[Stage]:
              str(result_path(out, single)), "--out", str(result_path(out, refined)), "--config", str(cfg.slam)),
             (result_path(out, refined),)))
     stages += [evaluate_stage(cfg, out, method) for method, _, _ in ROWS]
+    if full_axis_run(cfg):
+        stages.append(evaluate_stage(cfg, out, FULL))
+    every = FULL if full_axis_run(cfg) else "prima6drgb"
     stages.append(Stage(
-        "calibration", "uncertainty vs error of prima6drgb (evaluate calibration)",
+        "calibration", f"uncertainty vs error of {every} (evaluate calibration)",
         (console_script("evaluate"), "calibration", "--dataset", str(data), "--split", "test", "--results",
-         str(result_path(out, "prima6drgb")), "--out", str(out / "eval" / "calibration")),
+         str(result_path(out, every)), "--out", str(out / "eval" / "calibration")),
         (out / "eval" / "calibration" / "calibration.json",)))
     return stages
+
+
+def full_axis_run(cfg: DemoConfig) -> bool:
+    """Whether the RGB single views keep only the valid axes, so that an every-axis run
+    (``FULL``) is made beside them."""
+    return cfg.model.sigma_o is None or math.isfinite(cfg.model.sigma_o)
 
 
 def _write_json(path: Path, obj: object) -> None:
@@ -246,6 +271,41 @@ def _fmt_spread(d: dict | None) -> str:
     return f"{d['trans_mm']:.1f} mm / " + ("-" if r is None else f"{r:.2f}°")
 
 
+def object_table(cfg: DemoConfig, out: Path) -> tuple[list[dict], str]:
+    """Per object: the AR (BOP19) of every result file and Spearman's rho of sigma against
+    the keypoint error per axis (the RGB estimates of ``evaluate calibration``, every axis).
+
+    Returns:
+        One dict per object ``{obj_id, ar: {method: AR or None}, rho: [x, y, z] or None,
+        n}`` (n: estimates matched to the ground truth) and the Markdown table.
+    """
+    from evaluation.calibration import spearman
+
+    methods = [x for m, _, _ in ROWS for x in ((m, FULL) if m == "prima6drgb" and full_axis_run(cfg) else (m,))]
+    scores = {m: json.loads((out / "eval" / m / "scores.json").read_text()) for m in methods}
+    cal_path = out / "eval" / "calibration" / "calibration.json"
+    cal = json.loads(cal_path.read_text()) if cal_path.is_file() else {"estimates": []}
+    rows = []
+    for o in cfg.objects:
+        recs = [r for r in cal["estimates"] if r["obj_id"] == o]
+        sig = np.array([r["sigma"] for r in recs], float).reshape(-1, 3)
+        err = np.array([r["keypoint_error_px"] for r in recs], float).reshape(-1, 3)
+        rho = [spearman(sig[:, a], err[:, a]) for a in range(3)]
+        rows.append({"obj_id": o, "n": len(recs),
+                     "ar": {m: scores[m].get("per_object", {}).get(str(o), {}).get("bop19_average_recall")
+                            for m in methods},
+                     "rho": [None if c is None else c.rho for c in rho]})
+    names = {m: meas + (" graph" if opt == "graph" else "") for m, meas, opt in ROWS} | {FULL: "RGB every axis"}
+    head = ["object", *(f"AR {names[m]}" for m in methods), "rho(sigma, kp error) x/y/z (n)"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        lines.append("| " + " | ".join([str(r["obj_id"]), *("-" if r["ar"][m] is None else f"{r['ar'][m]:.3f}"
+                                                              for m in methods),
+                                        "/".join("-" if v is None else f"{v:.2f}" for v in r["rho"])
+                                        + f" ({r['n']})"]) + " |")
+    return rows, "\n".join(lines)
+
+
 def report(cfg: DemoConfig, out: str | Path, done: dict | None = None) -> dict:
     """Collect the scores of the four result files into one table.
 
@@ -255,8 +315,10 @@ def report(cfg: DemoConfig, out: str | Path, done: dict | None = None) -> dict:
     landmarks seen in two frames or more (single view: ``before``; graph: ``after`` and the
     online iSAM2 figure).
 
+    Then the per-object table of :func:`object_table`.
+
     Writes ``OUT/report.json`` and ``OUT/report.md``; returns the JSON dict with the
-    Markdown table under ``table``.
+    Markdown tables under ``table``.
     """
     out = Path(out)
     done = done if done is not None else _read_json(out / "stages.json")
@@ -294,7 +356,9 @@ def report(cfg: DemoConfig, out: str | Path, done: dict | None = None) -> dict:
                                              if r["jitter_online"] else "") + f" ({r['jitter_landmarks']})"]
         lines.append("| " + " | ".join(cells) + " |")
     table = "\n".join(lines)
-    rep = {"scale": scale, "rows": rows, "seconds": seconds,
+    objects, obj_table = object_table(cfg, out)
+    table = f"{table}\n\nPer object:\n\n{obj_table}"
+    rep = {"scale": scale, "rows": rows, "objects": objects, "seconds": seconds,
            "stages": {k: v["seconds"] for k, v in done.items()}, "table": f"{scale}\n\n{table}"}
     _write_json(out / "report.json", {k: v for k, v in rep.items() if k != "table"})
     write_text(out / "report.md", f"# prima6d demo\n\n{scale}\n\n{table}\n\n"

@@ -6,10 +6,12 @@ The config is a ``prima6d demo`` config (configs/demo/*.yaml format): ``cpu.yaml
 this 2-core machine, ``gpu.yaml`` is the larger run for a CUDA machine. Steps:
 
 1. the demo's stages (render, scan, train, predict RGB / RGB + ICP, slam refine, evaluate),
-   see ``prima6d/demo.py``; a second run reuses what is complete;
-   with every axis used (``model.sigma_o: .inf`` in the config: full axis);
-2. valid axis: ``model predict --sigma-o S`` (Algorithm 1) at the paper's S = 0.4 and at the
-   network's median per-axis sigma, scored against the full-axis run (full vs valid table);
+   see ``prima6d/demo.py``; a second run reuses what is complete; the demo's RGB views
+   with every axis (``prima6dfull``, or its main RGB run when ``model.sigma_o`` is .inf)
+   are the full-axis run;
+2. valid axis: the demo's own (at the calibrated or configured sigma_o), and ``model
+   predict --sigma-o S`` (Algorithm 1) at the paper's S = 0.4 and at the network's median
+   per-axis sigma, scored against the full-axis run (full vs valid table);
 3. Fig. 7 per object (an asymmetric and a symmetric one): per-axis sigma vs keypoint error
    (px) and ||sigma_valid|| vs ADD(-S) error (mm), Spearman rho, from the full-axis results
    (every estimate has all three sigmas) with ``evaluation.calibration.analyze``;
@@ -156,17 +158,18 @@ def main() -> None:
     args = ap.parse_args()
     cfg = load_config(args.config)
     out: Path = args.out
-    if cfg.model.sigma_o != float("inf"):
-        sys.exit(f"{args.config}: model.sigma_o must be .inf here (the main stages use every axis; "
-                 "the valid-axis runs are made by this script)")
     demo_rep = D.run(cfg, out)
-    main_csv = D.result_path(out, "prima6drgb")
-    full = json.loads((out / "eval" / "prima6drgb" / "scores.json").read_text())
+    every = D.FULL if D.full_axis_run(cfg) else "prima6drgb"  # the RGB single views with every axis
+    main_csv = D.result_path(out, every)
     ests = bop.read_results(main_csv)
     unc = bop.read_uncertainty(bop.uncertainty_path(main_csv), ests)
     med = float(np.median([u.sigma for u in unc]))  # no ground truth involved
     secs = 0.0
-    axes_rows = [("full (sigma_o = inf)", full)]
+    axes_rows = [("full (sigma_o = inf)", json.loads((out / "eval" / every / "scores.json").read_text()))]
+    if D.full_axis_run(cfg):  # the demo's own valid-axis run
+        so = "calibrated on held-out renders" if cfg.model.sigma_o is None else f"{cfg.model.sigma_o:g}"
+        axes_rows.append((f"valid, sigma_o {so} (the demo's)",
+                          json.loads((out / "eval" / "prima6drgb" / "scores.json").read_text())))
     for name, sigma_o, label in (("prima6dvalidpaper", 0.4, "valid, sigma_o 0.4 (paper)"),
                                  ("prima6dvalidmedian", med, f"valid, sigma_o {med:.3g} (median sigma)")):
         scores, t = valid_axis(cfg, out, name, sigma_o)

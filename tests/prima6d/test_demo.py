@@ -13,7 +13,7 @@ from PIL import Image
 
 from evaluation.bop import read_results
 from prima6d.config import load_config
-from prima6d.demo import COLUMNS, ROWS, plan, result_path
+from prima6d.demo import COLUMNS, FULL, ROWS, plan, result_path
 from tests.cli import run
 
 REPO = Path(__file__).resolve().parents[2]
@@ -81,6 +81,17 @@ def test_the_table_reports_the_scores_of_each_result_file(demo_run):
     for _, h in COLUMNS:
         assert h in md and h in stdout
     assert "training images" in md and "epochs" in md  # the scale beside the numbers
+    # per object: each result file's AR as evaluate scored it, the every-axis run included
+    # (sigma_o is finite in quick.yaml), and rho of sigma against keypoint error per axis
+    assert [o["obj_id"] for o in rep["objects"]] == load_config(QUICK).objects
+    methods = [m for m, _, _ in ROWS] + [FULL]
+    for o in rep["objects"]:
+        assert sorted(o["ar"]) == sorted(methods) and len(o["rho"]) == 3
+        for m in methods:
+            per = json.loads((out / "eval" / m / "scores.json").read_text())["per_object"]
+            assert o["ar"][m] == per.get(str(o["obj_id"]), {}).get("bop19_average_recall")
+        assert all(r is None or -1.0 <= r <= 1.0 for r in o["rho"])
+    assert "AR RGB every axis" in md and "rho(sigma, kp error)" in md
 
 
 def test_a_second_run_reuses_every_stage(demo_run):
@@ -106,3 +117,22 @@ def test_a_bad_config_field_is_one_line_naming_it(tmp_path):
     r = run("prima6d", "demo", "--config", str(cfg), "--out", str(tmp_path / "o"))
     assert r.returncode == 2 and "sigma_o" in r.stderr and str(cfg) in r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_calibrated_sigma_o_adds_an_every_axis_run_that_calibration_reads(tmp_path):
+    """sigma_o null (configs/demo/default.yaml): the RGB views keep the valid axes at the
+    thresholds stored with the weights (no --sigma-o), an every-axis run (--sigma-o inf)
+    is made and scored beside them, and evaluate calibration reads it; with sigma_o inf
+    (every axis already) neither extra stage exists."""
+    cfg = load_config(REPO / "configs" / "demo" / "default.yaml")
+    assert cfg.model.sigma_o is None
+    st = {s.name: s for s in plan(cfg, tmp_path)}
+    assert "--sigma-o" not in st["predict-prima6drgb"].argv
+    full = st[f"predict-{FULL}"].argv
+    assert full[full.index("--sigma-o") + 1] == "inf" and "--icp" not in full
+    assert f"evaluate-{FULL}" in st
+    assert str(result_path(tmp_path, FULL)) in st["calibration"].argv
+    inf = plan(load_config(REPO / "configs" / "demo" / "default.yaml", **{"model.sigma_o": math.inf}), tmp_path)
+    names = [s.name for s in inf]
+    assert f"predict-{FULL}" not in names and f"evaluate-{FULL}" not in names
+    assert str(result_path(tmp_path, "prima6drgb")) in {a for s in inf if s.name == "calibration" for a in s.argv}
