@@ -1,7 +1,7 @@
 """Sim-to-real check: train on synthetic renders of the real LM-O models, test on real LM-O.
 
     python benchmarks/lmo_real.py [--lmo ../shared/datasets/lmo-dev] [--obj-ids 1,8,10]
-                                  [--scenes 8] [--config configs/model/cpu.yaml] [--epochs 12]
+                                  [--scenes 8] [--config configs/model/cpu.yaml] [--epochs 10]
                                   [--out out/lmo-real]
 
 1. ``datagen render --objects LMO`` with LM-O's models (vertex colours) and field of view
@@ -78,7 +78,7 @@ def main() -> None:
     ap.add_argument("--obj-ids", default="1,8,10", help="LM-O object ids (1 ape, 8 driller, 10 eggbox, ...)")
     ap.add_argument("--scenes", type=int, default=8, help="synthetic training scenes (5 images each)")
     ap.add_argument("--config", type=Path, default=REPO / "configs" / "model" / "cpu.yaml")
-    ap.add_argument("--epochs", type=int, default=12, help="pose network epochs (the demo's 12)")
+    ap.add_argument("--epochs", type=int, default=10, help="pose network epochs (the demo's 10)")
     ap.add_argument("--out", type=Path, default=REPO / "out" / "lmo-real")
     args = ap.parse_args()
     out: Path = args.out
