@@ -11,7 +11,7 @@ The config is a ``prima6d demo`` config (configs/demo/*.yaml format). Steps:
    train`` with the config's model recipe (``configs/model/cpu.yaml``: crops rendered on
    the fly), ``model predict`` with GT detections (RGB, and RGB + ICP on depth) at the
    calibrated sigma_o stored with the weights, ``slam refine`` of both, ``evaluate``;
-2. full axis: ``model predict --sigma-o inf`` (every axis), scored the same way;
+2. full axis: the demo's every-axis stage (``model predict --sigma-o inf``), scored the same way;
 3. per object, on the test crops (GT visible boxes, as predict crops them): the SSIM of each
    predicted primitive image against the rendered one (scikit-image, RGB, data range 1);
 4. per object, from the full-axis estimates matched to the ground truth
@@ -37,7 +37,7 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from benchmarks.paper.run import per_object_calibration, valid_axis  # noqa: E402
+from benchmarks.paper.run import per_object_calibration  # noqa: E402
 from evaluation import bop  # noqa: E402
 from evaluation.bop.atomic import write_text  # noqa: E402
 from prima6d import demo as D  # noqa: E402
@@ -46,7 +46,7 @@ from prima6d.config import load_config  # noqa: E402
 #: (row label, result method) of the table
 METHODS = (("RGB single view", "prima6drgb"), ("RGB graph", "slamrgb"),
            ("RGB-D (ICP) single view", "prima6drgbd"), ("RGB-D (ICP) graph", "slamrgbd"),
-           ("RGB single view, full axis", "prima6dfull"))
+           ("RGB single view, full axis", D.FULL))
 SCORES = (("bop19_average_recall", "AR"), ("bop19_average_recall_vsd", "AR_vsd"),
           ("bop19_average_recall_mssd", "AR_mssd"), ("bop19_average_recall_mspd", "AR_mspd"),
           ("add_s_accuracy_0.1d", "ADD(-S)"))
@@ -92,11 +92,10 @@ def main() -> None:
     args = ap.parse_args()
     cfg = load_config(args.config)
     out: Path = args.out
-    demo_rep = D.run(cfg, out)
-    valid_axis(cfg, out, "prima6dfull", float("inf"))
+    demo_rep = D.run(cfg, out)  # its stages include the every-axis RGB run (D.FULL): sigma_o is calibrated
     data, run = out / D.DATASET, out / "run"
     scores = {m: json.loads((out / "eval" / m / "scores.json").read_text()) for _, m in METHODS}
-    full_csv = D.result_path(out, "prima6dfull")
+    full_csv = D.result_path(out, D.FULL)
     ests = bop.read_results(full_csv)
     unc = bop.read_uncertainty(bop.uncertainty_path(full_csv), ests)
     calib = per_object_calibration(data, ests, unc, cfg.objects, out / "calibration-full")
@@ -146,7 +145,7 @@ def bars(objects: dict) -> list[tuple[str, bool]]:
     if o5:
         s = o5["scores"]
         out.append(("obj 5: valid-axis AR > full-axis AR at the default sigma_o",
-                    (s["prima6drgb"]["bop19_average_recall"] or 0) > (s["prima6dfull"]["bop19_average_recall"] or 0)))
+                    (s["prima6drgb"]["bop19_average_recall"] or 0) > (s[D.FULL]["bop19_average_recall"] or 0)))
     for o, v in objects.items():
         s = v["scores"]
         out.append((f"obj {o}: RGB graph AR > RGB single-view AR",

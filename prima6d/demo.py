@@ -50,7 +50,7 @@ from prima6d_common.tmpfiles import clean_stale
 from .config import DemoConfig
 
 __all__ = ["CHAINS", "COLUMNS", "DATASET", "FULL", "ROWS", "Stage", "StageError", "console_script",
-           "evaluate_stage", "execute", "full_axis_run", "object_table", "plan", "predict_stage", "report",
+           "evaluate_stage", "every_axis_method", "execute", "full_axis_run", "object_table", "plan", "predict_stage", "report",
            "result_path", "run", "sample_figure"]
 
 DATASET = "builtin"  # the dataset folder's name, and so the DATASET of the result file names
@@ -131,7 +131,7 @@ def plan(cfg: DemoConfig, out: Path) -> list[Stage]:
     stages += [evaluate_stage(cfg, out, method) for method, _, _ in ROWS]
     if full_axis_run(cfg):
         stages.append(evaluate_stage(cfg, out, FULL))
-    every = FULL if full_axis_run(cfg) else "prima6drgb"
+    every = every_axis_method(cfg)
     stages.append(Stage(
         "calibration", f"uncertainty vs error of {every} (evaluate calibration)",
         (console_script("evaluate"), "calibration", "--dataset", str(data), "--split", "test", "--results",
@@ -144,6 +144,12 @@ def full_axis_run(cfg: DemoConfig) -> bool:
     """Whether the RGB single views keep only the valid axes, so that an every-axis run
     (``FULL``) is made beside them."""
     return cfg.model.sigma_o is None or math.isfinite(cfg.model.sigma_o)
+
+
+def every_axis_method(cfg: DemoConfig) -> str:
+    """The method of the RGB single views with every axis: ``FULL``, or ``prima6drgb``
+    itself when it already keeps every axis (sigma_o inf)."""
+    return FULL if full_axis_run(cfg) else "prima6drgb"
 
 
 def _write_json(path: Path, obj: object) -> None:

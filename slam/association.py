@@ -127,9 +127,10 @@ def _new_landmark(index: int, det: PoseMeasurement, form: ObjectForm, R_w: np.nd
                     axis_sum=np.zeros(3), R_ref=R_w, t_ref=t_w)
 
 
-def _add(lm: Landmark, frame: int, det: PoseMeasurement, T_wc: np.ndarray, new: bool, range_ratio: float
-         ) -> Observation:
-    """Canonicalize ``det`` against ``lm``, update its centre and mean axis, return the observation."""
+def _add(lm: Landmark, frame: int, det: PoseMeasurement, T_wc: np.ndarray, new: bool, los: np.ndarray,
+         range_ratio: float) -> Observation:
+    """Canonicalize ``det`` against ``lm``, update its centre and mean axis, return the
+    observation (``los``: the measurement's unit world line of sight to its centre)."""
     R, t = det.R, det.t
     R_w, t_w = world_pose(T_wc, R, t)
     if lm.form.kind == "snap" and not new:
@@ -140,11 +141,9 @@ def _add(lm: Landmark, frame: int, det: PoseMeasurement, T_wc: np.ndarray, new: 
     sign = 1.0
     if lm.form.flip and lm.n_obs and float(np.dot(a_w, lm.axis)) < 0:
         sign = -1.0
-    c_w = R_w @ lm.form.centre + t_w
-    los = (c_w - T_wc[:3, 3]) / np.linalg.norm(c_w - T_wc[:3, 3])
     W = np.eye(3) - (1.0 - range_ratio ** -2) * np.outer(los, los)
     lm.centre_info = lm.centre_info + W
-    lm.centre_vec = lm.centre_vec + W @ c_w
+    lm.centre_vec = lm.centre_vec + W @ (R_w @ lm.form.centre + t_w)
     lm.axis_sum = lm.axis_sum + sign * a_w
     lm.frames.append(frame)
     return Observation(frame=frame, landmark=lm.index, R=R, t=t, sign=sign, sigma_norm=det.sigma_norm,
@@ -210,7 +209,7 @@ def associate(landmarks: list[Landmark], frame: int, T_wc: np.ndarray, measureme
         for r, i in enumerate(idx):
             det = measurements[i]
             if r in matched:
-                out.append((i, _add(matched[r], frame, det, T_wc, False, float(ratio[r]))))
+                out.append((i, _add(matched[r], frame, det, T_wc, False, los[r], float(ratio[r]))))
                 continue
             if any(sight_distance(centres[r] - lm.centre, los[r], ratio[r]) <= g for lm in used):
                 dropped += 1
@@ -219,6 +218,6 @@ def associate(landmarks: list[Landmark], frame: int, T_wc: np.ndarray, measureme
             lm = _new_landmark(len(landmarks), det, form, R_w, t_w)
             landmarks.append(lm)
             used.append(lm)
-            out.append((i, _add(lm, frame, det, T_wc, True, float(ratio[r]))))
+            out.append((i, _add(lm, frame, det, T_wc, True, los[r], float(ratio[r]))))
     out.sort(key=lambda x: x[0])
     return [o for _, o in out], dropped

@@ -159,7 +159,7 @@ def main() -> None:
     cfg = load_config(args.config)
     out: Path = args.out
     demo_rep = D.run(cfg, out)
-    every = D.FULL if D.full_axis_run(cfg) else "prima6drgb"  # the RGB single views with every axis
+    every = D.every_axis_method(cfg)
     main_csv = D.result_path(out, every)
     ests = bop.read_results(main_csv)
     unc = bop.read_uncertainty(bop.uncertainty_path(main_csv), ests)
