@@ -35,6 +35,7 @@ writes the result into ``model.pt`` (``sigma_o``) and ``RUN/obj_OBJID/calibratio
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -87,7 +88,8 @@ def pose_score(R: np.ndarray, t: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, K
 
 @torch.no_grad()
 def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: DataConfig, n: int = 256,
-              seed: int = 0, device: torch.device | str = "cpu") -> dict:
+              seed: int = 0, device: torch.device | str = "cpu",
+              progress: Callable[[str, int, int, dict[str, float]], None] | None = None) -> dict:
     """Choose sigma_o for one object's network (see the module docstring).
 
     Args:
@@ -99,6 +101,9 @@ def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: D
         n: the number of crops.
         seed: seed of the crop sample.
         device: torch device.
+        progress: ``progress(task, done, total, metrics)`` after each batch of renders
+            (task ``"obj N calibration: crops"``) and each candidate threshold
+            (``"obj N calibration"``, metrics ``{"best"}``: the best score so far), or None.
 
     Returns:
         ``{"sigma_o", "n", "score" (at sigma_o), "score_all_axes" (at infinity),
@@ -108,8 +113,13 @@ def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: D
     """
     from .online import OnlineCrops, camera_matrix
 
-    crops = OnlineCrops(dataset, split, obj_id, cfg, seed=HELD_OUT_SEED + seed)
-    items = list(itertools.islice(iter(crops), n))
+    stream = iter(OnlineCrops(dataset, split, obj_id, cfg, seed=HELD_OUT_SEED + seed))
+    items: list[dict] = []
+    while len(items) < n:
+        items += itertools.islice(stream, min(64, n - len(items)))
+        if progress:
+            progress(f"obj {obj_id} calibration: crops", len(items), n, {})
+    stream.close()  # the renderer's GL context goes now
     K = camera_matrix(cfg.online)
     mdir = bop.models_dir(dataset)
     info = bop.read_models_info(mdir / "models_info.json")[obj_id]
@@ -129,7 +139,8 @@ def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: D
     size = cfg.crop_size
     kp_img = [to_image(kp[j], items[j]["box"].numpy(), size) for j in range(len(items))]
     rows = []
-    for s_o in candidates(sigma):
+    thresholds = candidates(sigma)
+    for s_o in thresholds:
         estimates, f_ssd, f_spd = 0, 0.0, 0.0
         for j, it in enumerate(items):
             sel = select_keypoints(kp_img[j], sigma[j], s_o, info.diameter)
@@ -143,6 +154,8 @@ def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: D
         n_items = max(len(items), 1)
         rows.append({"sigma_o": s_o, "estimates": estimates, "score": (f_ssd + f_spd) / (2 * n_items),
                      "ar_mssd": f_ssd / n_items, "ar_mspd": f_spd / n_items})
+        if progress:
+            progress(f"obj {obj_id} calibration", len(rows), len(thresholds), {"best": max(r["score"] for r in rows)})
     best = max(rows, key=lambda r: (r["score"], r["sigma_o"]))
     err = keypoint_error_px(torch.from_numpy(kp), torch.stack([it["keypoints"] for it in items]).double()).numpy()
     rho = [spearman(sigma[:, a], err[:, a]) for a in range(3)]  # err: (n, 3) crop px

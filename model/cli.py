@@ -87,7 +87,7 @@ def train(
         def tick(name: str, done: int, total: int, m: dict[str, float]) -> None:
             if name not in tasks:
                 tasks[name] = prog.add_task("", total=total, name=name)
-            desc = f"loss {m['loss']:.3f}"
+            desc = f"loss {m['loss']:.3f}" if "loss" in m else " ".join(f"{k} {v:.4g}" for k, v in m.items())
             if "kp_err_x" in m:
                 desc += (f" rec {m['rec']:.3f} kp {m['kp_err_x']:.1f}/{m['kp_err_y']:.1f}/{m['kp_err_z']:.1f} px"
                          f" sigma {m['sigma_x']:.2f}/{m['sigma_y']:.2f}/{m['sigma_z']:.2f}")

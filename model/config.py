@@ -81,6 +81,9 @@ class NetConfig(StrictConfig):
     # What the sigma head reads: "features" (the paper's: the keypoint net's features) or
     # "primitives" (model.nets.SigmaNet: the predicted primitive images and their entropy)
     sigma_input: Literal["features", "primitives"] = "features"
+    # Keypoint head: "fc" (the paper's regression from pooled features) or "voting" (every
+    # cell of a 16x16 map votes for each keypoint; model.nets.KeypointNet)
+    keypoint_head: Literal["fc", "voting"] = "fc"
     weights: Path | None = None  # optional local state dict of the pose network to start from
 
 

@@ -430,21 +430,33 @@ class KeypointNet(nn.Module):
 
     Input: the three primitive images ``(B, 3, 3, H, W)`` (or already concatenated
     ``(B, 9, H, W)``), values in [0, 1], fed as they are into a ResNet (18 by default, 9
-    input channels, no stem max pool: 4x4 last map for 64x64).
+    input channels, no stem max pool: maps of 16x16, 8x8, 4x4 after layers 2-4 for 64x64).
 
-    Head (regression, well-conditioned): the last map is adaptive-average-pooled to 4x4,
-    flattened, passed through Linear(-> 256) + ReLU, then two linear layers:
+    Two keypoint heads (``head``):
 
-    - ``u = Linear(256 -> 3*14*2)``: normalized coordinates, ``u = 0`` at the crop centre and
-      ``u = +-1`` at the crop borders; ``kp_px = (W/2, H/2) * (1 + u)``. The layer starts
-      with small weights (std 1e-3) and zero bias, so all keypoints start at the crop centre
-      with an O(1) gradient scale in u; points outside the crop remain expressible (|u| > 1).
-    - ``log_sigma = MLP(256 -> 64 -> 3)`` on the features *without gradient* to them
-      (``detach_sigma=True``), unconstrained, zero bias (sigma = 1 at the start). The NLL's
-      gradient w.r.t. xi, ``28 - exp(-xi) ||e||^2``, is orders larger than the keypoints'
-      early in training; through a shared trunk it swamps Adam's step sizes and the
-      keypoints stop learning (measured: benchmarks/README.md, "model/nets.py"). Detached, the trunk learns the keypoints and the head learns
-      their uncertainty from the same features, still without labels.
+    - ``"fc"`` (the paper's regression): the last map is adaptive-average-pooled to 4x4,
+      flattened, passed through Linear(-> 256) + ReLU, then ``u = Linear(256 -> 3*14*2)``:
+      normalized coordinates, ``u = 0`` at the crop centre and ``u = +-1`` at the crop
+      borders; ``kp_px = (W/2, H/2) * (1 + u)``. The layer starts with small weights (std
+      1e-3) and zero bias, so all keypoints start at the crop centre with an O(1) gradient
+      scale in u; points outside the crop remain expressible (|u| > 1).
+    - ``"voting"`` (not the paper's; docs/model.md, "The CPU recipe"): the maps of layers
+      2-4, upsampled to layer 2's grid (16x16 for 64x64) and concatenated, go through a 3x3
+      conv (64) + BN + ReLU and a 1x1 conv to 3 numbers per keypoint and cell: an offset
+      ``o`` (2, in units of half the crop) and a weight logit ``a``. Each cell ``p`` (centre
+      ``c_p`` px) votes ``c_p + (W/2, H/2) o_p``; the keypoint is the softmax(a)-weighted
+      mean of the votes. The 1x1 conv starts with small weights (std 1e-3) and zero bias:
+      every keypoint starts at the mean of the cell centres, the crop centre. Votes may
+      point outside the crop.
+
+    The sigma head (``sigma=True``) reads the head's input without gradient to it
+    (``detach_sigma=True``), unconstrained, zero last bias (sigma = 1 at the start):
+    ``log_sigma = MLP(256 -> 64 -> 3)`` of the fc features, or of the global mean of the
+    voting map. The NLL's gradient w.r.t. xi, ``28 - exp(-xi) ||e||^2``, is orders larger
+    than the keypoints' early in training; through a shared trunk it swamps Adam's step
+    sizes and the keypoints stop learning (measured: benchmarks/README.md,
+    "model/nets.py"). Detached, the trunk learns the keypoints and the head learns their
+    uncertainty from the same features, still without labels.
 
     ``sigma=False`` builds no sigma head (:class:`PrimA6D` with ``sigma_input="primitives"``
     has its own, :class:`SigmaNet`).
@@ -454,37 +466,67 @@ class KeypointNet(nn.Module):
     """
 
     hidden = 256
+    vote_channels = 64
 
     def __init__(self, width: int = 64, depth: int = 18, maxpool: bool = False, detach_sigma: bool = True,
-                 sigma: bool = True) -> None:
+                 sigma: bool = True, head: str = "fc") -> None:
         super().__init__()
-        self.detach_sigma = detach_sigma
+        if head not in ("fc", "voting"):
+            raise ValueError(f"head must be 'fc' or 'voting', got {head!r}")
+        self.detach_sigma, self.head = detach_sigma, head
         self.encoder = ResNetEncoder(depth, 3 * N_AXES, width, maxpool=maxpool)
-        self.pool = nn.AdaptiveAvgPool2d(4)
-        self.fc = nn.Sequential(nn.Linear(self.encoder.channels[-1] * 16, self.hidden),
-                                nn.ReLU(inplace=True))
-        self.kp = nn.Linear(self.hidden, N_AXES * N_KEYPOINTS * 2)
-        self.log_sigma = None
-        if sigma:
-            self.log_sigma = nn.Sequential(nn.Linear(self.hidden, 64), nn.ReLU(inplace=True), nn.Linear(64, N_AXES))
-            nn.init.zeros_(self.log_sigma[-1].bias)
+        n_out = N_AXES * N_KEYPOINTS
+        if head == "fc":
+            self.pool = nn.AdaptiveAvgPool2d(4)
+            self.fc = nn.Sequential(nn.Linear(self.encoder.channels[-1] * 16, self.hidden),
+                                    nn.ReLU(inplace=True))
+            self.kp = nn.Linear(self.hidden, n_out * 2)
+            sigma_in: nn.Module = nn.Identity()
+            n_sigma = self.hidden
+        else:
+            cin = sum(self.encoder.channels[2:])
+            self.fuse = nn.Sequential(nn.Conv2d(cin, self.vote_channels, 3, padding=1, bias=False),
+                                      nn.BatchNorm2d(self.vote_channels), nn.ReLU(inplace=True))
+            self.kp = nn.Conv2d(self.vote_channels, n_out * 3, 1)
+            sigma_in = nn.Sequential(nn.AdaptiveAvgPool2d(1), nn.Flatten())
+            n_sigma = self.vote_channels
         nn.init.normal_(self.kp.weight, 0.0, 1e-3)
         nn.init.zeros_(self.kp.bias)
+        self.log_sigma = None
+        if sigma:
+            self.log_sigma = nn.Sequential(sigma_in, nn.Linear(n_sigma, 64), nn.ReLU(inplace=True),
+                                           nn.Linear(64, N_AXES))
+            nn.init.zeros_(self.log_sigma[-1].bias)
 
     def features(self, primitives: Tensor) -> Tensor:
-        """The head's input ``(B, 256)`` of primitives ``(B, 3, 3, H, W)`` or ``(B, 9, H, W)``."""
+        """The heads' input of primitives ``(B, 3, 3, H, W)`` or ``(B, 9, H, W)``: ``(B, 256)``
+        (fc) or the fused map ``(B, 64, H/4, W/4)`` (voting)."""
         x = primitives.flatten(1, 2) if primitives.ndim == 5 else primitives
-        return self.fc(self.pool(self.encoder(x)[-1]).flatten(1))
+        feats = self.encoder(x)
+        if self.head == "fc":
+            return self.fc(self.pool(feats[-1]).flatten(1))
+        size = feats[2].shape[-2:]
+        up = [feats[2]] + [F.interpolate(f, size=size, mode="bilinear", align_corners=False) for f in feats[3:]]
+        return self.fuse(torch.cat(up, 1))
 
     def heads(self, feat: Tensor, size: tuple[int, int]) -> tuple[Tensor, Tensor | None]:
         """Keypoints ``(B, 3, 14, 2)`` px of a crop of ``size = (H, W)`` px and log-sigma
         ``(B, 3)`` (None without a sigma head) from :meth:`features`."""
         h, w = size
-        u = self.kp(feat).view(-1, N_AXES, N_KEYPOINTS, 2)
-        half = u.new_tensor([w / 2.0, h / 2.0])
+        half = feat.new_tensor([w / 2.0, h / 2.0])
+        if self.head == "fc":
+            kp = half * (1.0 + self.kp(feat).view(-1, N_AXES, N_KEYPOINTS, 2))
+        else:
+            b, _, gh, gw = feat.shape
+            v = self.kp(feat).view(b, N_AXES * N_KEYPOINTS, 3, gh * gw)
+            ys = (torch.arange(gh, dtype=feat.dtype, device=feat.device) + 0.5) * (h / gh)
+            xs = (torch.arange(gw, dtype=feat.dtype, device=feat.device) + 0.5) * (w / gw)
+            cells = torch.stack(torch.meshgrid(xs, ys, indexing="xy"), 0).reshape(2, gh * gw)
+            votes = cells + half[:, None] * v[:, :, :2]  # (B, 42, 2, cells) px
+            kp = (votes * torch.softmax(v[:, :, 2:], dim=-1)).sum(-1).view(b, N_AXES, N_KEYPOINTS, 2)
         if self.log_sigma is None:
-            return half * (1.0 + u), None
-        return half * (1.0 + u), self.log_sigma(feat.detach() if self.detach_sigma else feat)
+            return kp, None
+        return kp, self.log_sigma(feat.detach() if self.detach_sigma else feat)
 
     def forward(self, primitives: Tensor) -> tuple[Tensor, Tensor | None]:
         return self.heads(self.features(primitives), tuple(primitives.shape[-2:]))
@@ -549,14 +591,16 @@ class PrimA6D(nn.Module):
 
     def __init__(self, width: int = 64, code_dim: int = 128, primitive_depth: int = 34,
                  keypoint_depth: int = 18, detach_primitives: bool = False,
-                 maxpool: bool = False, skips: bool = False, sigma_input: str = "features") -> None:
+                 maxpool: bool = False, skips: bool = False, sigma_input: str = "features",
+                 keypoint_head: str = "fc") -> None:
         super().__init__()
         if sigma_input not in ("features", "primitives"):
             raise ValueError(f"sigma_input must be 'features' or 'primitives', got {sigma_input!r}")
         self.width = width
         self.detach_primitives = detach_primitives
         self.primitive_net = PrimitiveNet(code_dim, width, primitive_depth, maxpool=maxpool, skips=skips)
-        self.keypoint_net = KeypointNet(width, keypoint_depth, maxpool=maxpool, sigma=sigma_input == "features")
+        self.keypoint_net = KeypointNet(width, keypoint_depth, maxpool=maxpool, sigma=sigma_input == "features",
+                                        head=keypoint_head)
         self.sigma_net = SigmaNet(width) if sigma_input == "primitives" else None
 
     @property
@@ -570,11 +614,13 @@ class PrimA6D(nn.Module):
         as stored in ``run.json`` and ``model.pt``).
 
         ``width`` and ``code_dim`` are required (KeyError); ``detach_primitives`` and
-        ``skips`` default to False, ``sigma_input`` to ``"features"``; the other constructor
-        arguments keep their defaults.
+        ``skips`` default to False, ``sigma_input`` and ``keypoint_head`` to ``"features"``
+        and ``"fc"`` (the weights of earlier runs); the other constructor arguments keep
+        their defaults.
         """
         return cls(width=net["width"], code_dim=net["code_dim"], detach_primitives=net.get("detach_primitives", False),
-                   skips=net.get("skips", False), sigma_input=net.get("sigma_input", "features"))
+                   skips=net.get("skips", False), sigma_input=net.get("sigma_input", "features"),
+                   keypoint_head=net.get("keypoint_head", "fc"))
 
     def forward(self, crops: Tensor, keypoint_input: Tensor | None = None) -> dict[str, Tensor]:
         """Predict primitives, keypoints and their uncertainty.

@@ -21,6 +21,7 @@ change. ``model train`` runs it after the last epoch and before the sigma_o cali
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -36,7 +37,8 @@ SIGMA_FIT_SEED = 876_543
 
 def fit_sigma(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, data: DataConfig, fit: SigmaFitConfig,
               kp_scale: float = 1.0, kp_beta: float = 0.0, seed: int = 0,
-              device: torch.device | str = "cpu") -> dict:
+              device: torch.device | str = "cpu",
+              progress: Callable[[str, int, int, dict[str, float]], None] | None = None) -> dict:
     """Fit ``net.sigma_head`` in place (see the module docstring).
 
     Args:
@@ -49,6 +51,9 @@ def fit_sigma(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, data: 
         kp_scale, kp_beta: the keypoint NLL's settings (``train.kp_scale``, ``train.kp_beta``).
         seed: the training seed.
         device: torch device.
+        progress: ``progress(task, done, total, metrics)`` after each batch of renders
+            (task ``"obj N sigma fit: crops"``) and each pass (``"obj N sigma fit"``,
+            metrics ``{"nll"}``), or None.
 
     Returns:
         ``{"crops", "epochs", "nll_first", "nll_last"}``: the mean keypoint NLL per crop
@@ -69,6 +74,8 @@ def fit_sigma(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, data: 
             inputs.append(out["sigma_in"])
             kps.append(out["keypoints"])
             gts.append(torch.stack([it["keypoints"] for it in items]).to(device))
+            if progress:
+                progress(f"obj {obj_id} sigma fit: crops", start + len(items), fit.crops, {})
     stream.close()  # the renderer's GL context goes now, not when the generator is collected
     x, kp, gt = torch.cat(inputs), torch.cat(kps), torch.cat(gts)
     head = net.sigma_head  # stays in eval mode: its batch-norm statistics stay as training left them, so
@@ -88,5 +95,7 @@ def fit_sigma(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, data: 
             with torch.no_grad():  # the plain NLL: beta-weighting grows with sigma
                 total += keypoint_nll(kp[idx], log_sigma, gt[idx], scale=kp_scale)[0].item() * len(idx)
         losses.append(total / len(x))
+        if progress:
+            progress(f"obj {obj_id} sigma fit", len(losses), fit.epochs, {"nll": losses[-1]})
     net.train(was_training)
     return {"crops": len(x), "epochs": fit.epochs, "nll_first": losses[0], "nll_last": losses[-1]}

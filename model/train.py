@@ -348,13 +348,13 @@ def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: 
             from .sigma_fit import fit_sigma
 
             fit = fit_sigma(_unwrap(net), dataset, split, obj_id, dc, tc.sigma_fit, tc.kp_scale, tc.kp_beta, tc.seed,
-                            device)
+                            device, progress)
             write_json(odir / "sigma_fit.json", fit)
         sigma_o = None
         if tc.calibrate > 0:
             from .calibrate import calibrate
 
-            cal = calibrate(_unwrap(net), dataset, split, obj_id, dc, tc.calibrate, tc.seed, device)
+            cal = calibrate(_unwrap(net), dataset, split, obj_id, dc, tc.calibrate, tc.seed, device, progress)
             sigma_o = cal["sigma_o"]
             write_json(odir / "calibration.json", _finite(cal))
         _save({"model": _unwrap(net).state_dict(), "net": json.loads(nc.model_dump_json()), "obj_id": obj_id,

@@ -146,8 +146,9 @@ def test_discriminator_per_axis_is_the_same_as_separate_calls():
         torch.testing.assert_close(per_axis[:, a], d(x[:, a]))
 
 
-def test_keypoint_net_shapes_and_start_at_crop_centre():
-    net = nets.KeypointNet(width=4)
+@pytest.mark.parametrize("head", ["fc", "voting"])
+def test_keypoint_net_shapes_and_start_at_crop_centre(head):
+    net = nets.KeypointNet(width=4, head=head)
     prim = torch.rand(2, 3, 3, 64, 64)
     kp, ls = net(prim)
     assert kp.shape == (2, 3, 14, 2) and ls.shape == (2, 3)
@@ -164,6 +165,50 @@ def test_keypoint_net_scales_with_crop_size():
         net.kp.bias.fill_(0.5)  # u = 0.5 -> (W/2, H/2) * 1.5
     kp, _ = net(torch.rand(1, 9, 64, 96))
     torch.testing.assert_close(kp, torch.tensor([72.0, 48.0]).expand(1, 3, 14, 2))
+
+
+def test_voting_head_by_hand():
+    """Equal weights: the mean of the cell centres (the crop centre) plus the offset, in
+    units of half the crop: offset (0.5, 0.5) on a 96 x 64 crop -> (48 + 24, 32 + 16)."""
+    net = nets.KeypointNet(width=4, head="voting")
+    with torch.no_grad():
+        net.kp.weight.zero_()
+        bias = net.kp.bias.view(42, 3)
+        bias[:, :2] = 0.5
+        bias[:, 2] = 3.0  # the same logit in every cell: still equal weights
+    kp, _ = net(torch.rand(1, 9, 64, 96))
+    torch.testing.assert_close(kp, torch.tensor([72.0, 48.0]).expand(1, 3, 14, 2))
+
+
+def test_voting_head_follows_the_heaviest_cell():
+    """All weight on one cell with no offset: that cell's centre. Features are the fused
+    map (16 x 24 cells of 4 px for 64 x 96); a logit that grows with the map's last
+    coordinate channel picks the cell whose features the test sets largest."""
+    net = nets.KeypointNet(width=4, head="voting").eval()
+    feat = torch.zeros(1, net.vote_channels, 16, 24)
+    feat[0, 0, 5, 7] = 1.0  # cell (row 5, col 7): centre (7.5 * 4, 5.5 * 4) = (30, 22) px
+    with torch.no_grad():
+        net.kp.weight.zero_()
+        net.kp.bias.zero_()
+        net.kp.weight.view(42, 3, -1)[:, 2, 0] = 1e4
+    kp, _ = net.heads(feat, (64, 96))
+    torch.testing.assert_close(kp, torch.tensor([30.0, 22.0]).expand(1, 3, 14, 2))
+
+
+def test_keypoint_net_rejects_an_unknown_head():
+    with pytest.raises(ValueError, match="'mlp'"):
+        nets.KeypointNet(width=4, head="mlp")
+
+
+def test_prima6d_voting_head_with_the_feature_sigma_head():
+    model = nets.PrimA6D(width=4, code_dim=16, keypoint_head="voting").eval()
+    out = model(torch.randn(2, 3, 64, 64))
+    assert out["keypoints"].shape == (2, 3, 14, 2)
+    assert out["sigma_in"].shape == (2, nets.KeypointNet.vote_channels, 16, 16)
+    torch.testing.assert_close(model.sigma_head(out["sigma_in"]), out["log_sigma"])
+    again = nets.PrimA6D.from_config({"width": 4, "code_dim": 16, "keypoint_head": "voting"})
+    assert again.keypoint_net.head == "voting"
+    assert nets.PrimA6D.from_config({"width": 4, "code_dim": 16}).keypoint_net.head == "fc"
 
 
 def test_prima6d_outputs():
@@ -272,9 +317,10 @@ def test_generator_and_discriminator_losses_reach_only_their_net():
         assert p.grad is not None and torch.isfinite(p.grad).all(), name
 
 
-def test_keypoint_net_overfits_a_few_samples():
+@pytest.mark.parametrize("head", ["fc", "voting"])
+def test_keypoint_net_overfits_a_few_samples(head):
     """A handful of crops must be fitted quickly on CPU (24 px -> about 1 px)."""
-    net = nets.KeypointNet(width=8)
+    net = nets.KeypointNet(width=8, head=head)
     prim = torch.rand(4, 3, 3, 64, 64)
     kp_gt = torch.rand(4, 3, 14, 2) * 64
     opt = torch.optim.Adam(net.parameters(), 1e-3)

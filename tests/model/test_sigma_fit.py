@@ -46,3 +46,24 @@ def test_a_fit_without_crops_is_refused(crop_set):
     data = load_config(TINY).data
     with pytest.raises(ValueError, match="sigma_fit.crops"):
         fit_sigma(PrimA6D(width=4, code_dim=8), crop_set, "train_pbr", 10, data, SigmaFitConfig(crops=0))
+
+
+def test_the_fit_and_the_calibration_report_progress(crop_set):
+    """Both run minutes per object after training: each reports its renders and its passes
+    (or thresholds), ending at done == total."""
+    from model.calibrate import calibrate
+
+    net = PrimA6D(width=4, code_dim=8, primitive_depth=18)
+    data = load_config(TINY, **{"data.source": "online", "data.online.backgrounds": ["textures"]}).data
+    seen: dict[str, list[tuple[int, int]]] = {}
+
+    def tick(task: str, done: int, total: int, metrics: dict[str, float]) -> None:
+        seen.setdefault(task, []).append((done, total))
+
+    fit_sigma(net, crop_set, "train_pbr", 10, data, SigmaFitConfig(crops=70, epochs=3, batch_size=35), progress=tick)
+    cal = calibrate(net, crop_set, "train_pbr", 10, data, n=70, progress=tick)
+    assert seen["obj 10 sigma fit: crops"] == [(64, 70), (70, 70)]
+    assert seen["obj 10 sigma fit"] == [(1, 3), (2, 3), (3, 3)]
+    assert seen["obj 10 calibration: crops"] == [(64, 70), (70, 70)]
+    n_thresholds = len(cal["candidates"])
+    assert seen["obj 10 calibration"] == [(i, n_thresholds) for i in range(1, n_thresholds + 1)]
