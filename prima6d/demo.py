@@ -33,8 +33,10 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -183,9 +185,34 @@ def evaluate_stage(cfg: DemoConfig, out: Path, method: str) -> Stage:
 
 def execute(st: Stage) -> float:
     """Run a stage's command (its output on this terminal); returns its wall time (s).
-    Raises StageError on a non-zero exit or a missing output."""
+    Raises StageError on a non-zero exit or a missing output.
+
+    A SIGTERM to this process (``kill``, ``pkill``) ends the stage's process too (SIGTERM,
+    then SIGKILL after 30 s), instead of leaving it running without its parent; Ctrl-C
+    reaches both already (one process group).
+    """
     t0 = time.perf_counter()
-    rc = subprocess.run(list(st.argv), check=False).returncode
+    proc = subprocess.Popen(list(st.argv))
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.getsignal(signal.SIGTERM) if main else None
+
+    def _terminated(signum: int, frame: object) -> None:
+        raise SystemExit(128 + signum)
+
+    if main:
+        signal.signal(signal.SIGTERM, _terminated)
+    try:
+        rc = proc.wait()
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        if main:
+            signal.signal(signal.SIGTERM, previous)
     if rc != 0:
         raise StageError(f"stage {st.name} failed (exit {rc}): {' '.join(st.argv)}")
     missing = [str(p) for p in st.outputs if not p.exists()]

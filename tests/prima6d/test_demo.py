@@ -136,3 +136,27 @@ def test_calibrated_sigma_o_adds_an_every_axis_run_that_calibration_reads(tmp_pa
     names = [s.name for s in inf]
     assert f"predict-{FULL}" not in names and f"evaluate-{FULL}" not in names
     assert str(result_path(tmp_path, "prima6drgb")) in {a for s in inf if s.name == "calibration" for a in s.argv}
+
+
+def test_a_terminated_demo_ends_its_running_stage(tmp_path):
+    """SIGTERM to the demo's process (kill, pkill) must not leave the stage's process
+    running: the stage here sleeps for a minute, and both are gone within seconds."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    pidfile = tmp_path / "stage.pid"
+    stage = f"import os, time; open({str(pidfile)!r}, 'w').write(str(os.getpid())); time.sleep(60)"
+    parent = subprocess.Popen([sys.executable, "-c", (
+        "import sys; from prima6d.demo import Stage, execute; "
+        f"execute(Stage('sleep', 'a long stage', (sys.executable, '-c', {stage!r}), ()))")])
+    deadline = time.monotonic() + 30
+    while not (pidfile.exists() and pidfile.read_text()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    child = int(pidfile.read_text())
+    parent.send_signal(signal.SIGTERM)
+    assert parent.wait(timeout=40) == 128 + signal.SIGTERM
+    with pytest.raises(ProcessLookupError):
+        os.kill(child, 0)
