@@ -35,7 +35,6 @@ writes the result into ``model.pt`` (``sigma_o``) and ``RUN/obj_OBJID/calibratio
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +46,7 @@ from evaluation.calibration import spearman
 from evaluation.errors import hull_points, mspd, mssd
 from evaluation.geometry.primitive import select_keypoints, solve_pnp
 from evaluation.geometry.symmetry import symmetry_transforms
+from prima6d_common.progress import ProgressCallback
 
 from .config import DataConfig
 from .crop import to_image
@@ -89,7 +89,7 @@ def pose_score(R: np.ndarray, t: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, K
 @torch.no_grad()
 def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: DataConfig, n: int = 256,
               seed: int = 0, device: torch.device | str = "cpu",
-              progress: Callable[[str, int, int, dict[str, float]], None] | None = None) -> dict:
+              progress: ProgressCallback | None = None) -> dict:
     """Choose sigma_o for one object's network (see the module docstring).
 
     Args:

@@ -440,7 +440,7 @@ class KeypointNet(nn.Module):
       borders; ``kp_px = (W/2, H/2) * (1 + u)``. The layer starts with small weights (std
       1e-3) and zero bias, so all keypoints start at the crop centre with an O(1) gradient
       scale in u; points outside the crop remain expressible (|u| > 1).
-    - ``"voting"`` (not the paper's; docs/model.md, "The CPU recipe"): the maps of layers
+    - ``"voting"`` (not the paper's; docs/model.md, "The keypoint head"): the maps of layers
       2-4, upsampled to layer 2's grid (16x16 for 64x64) and concatenated, go through a 3x3
       conv (64) + BN + ReLU and a 1x1 conv to 3 numbers per keypoint and cell: an offset
       ``o`` (2, in units of half the crop) and a weight logit ``a``. Each cell ``p`` (centre

@@ -21,10 +21,11 @@ change. ``model train`` runs it after the last epoch and before the sigma_o cali
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable
 from pathlib import Path
 
 import torch
+
+from prima6d_common.progress import ProgressCallback
 
 from .config import DataConfig, SigmaFitConfig
 from .losses import keypoint_nll
@@ -38,7 +39,7 @@ SIGMA_FIT_SEED = 876_543
 def fit_sigma(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, data: DataConfig, fit: SigmaFitConfig,
               kp_scale: float = 1.0, kp_beta: float = 0.0, seed: int = 0,
               device: torch.device | str = "cpu",
-              progress: Callable[[str, int, int, dict[str, float]], None] | None = None) -> dict:
+              progress: ProgressCallback | None = None) -> dict:
     """Fit ``net.sigma_head`` in place (see the module docstring).
 
     Args:

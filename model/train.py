@@ -25,7 +25,6 @@ import math
 import os
 import pickle
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +35,7 @@ from torch.utils.data import DataLoader, DistributedSampler
 
 from evaluation.bop import FormatError, atomic_path, write_json
 from evaluation.bop.atomic import write_text
+from prima6d_common.progress import ProgressCallback
 from prima6d_common.tmpfiles import clean_stale
 
 from . import losses as L
@@ -44,7 +44,7 @@ from .data import CropDataset, SegDataset, load_augmenter, object_diameters
 from .nets import Discriminator, PrimA6D, SegNet, load_weights, normalize
 
 #: progress(task, done, total, metrics): called after every optimizer step.
-Progress = Callable[[str, int, int, dict[str, float]], None]
+Progress = ProgressCallback
 
 
 class RunMismatchError(ValueError):

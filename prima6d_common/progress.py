@@ -18,6 +18,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import IO, Any
 
+#: ``callback(task, done, total, metrics)``: how long-running library functions report
+#: progress to a CLI (``model train``'s epochs, sigma fit and calibration).
+ProgressCallback = Callable[[str, int, int, dict[str, float]], None]
+
 #: Seconds between two lines of a running task at most, and the fraction step.
 LOG_INTERVAL_S = 30.0
 LOG_STEP = 0.1
