@@ -12,7 +12,8 @@ network's own scale. The threshold is therefore chosen where it matters, on pose
    with a seed training never uses, the training augmentation included);
 2. the network's keypoints and sigmas; keypoints mapped to the render's image;
 3. for each candidate (the 5 %, 10 %, ..., 100 % quantiles of all per-axis sigmas, and
-   infinity = every axis): Algorithm 1 + PnP per crop, scored as BOP19 scores an image
+   infinity = every axis): Algorithm 1 + PnP + the box fit (``model predict``'s default)
+   per crop, scored as BOP19 scores an image
    with one instance: the fraction of the MSSD thresholds (0.05..0.50 d) and of the MSPD
    thresholds (5..50 px x 640 / width) the pose passes, averaged (a crop without pose
    scores 0); the score of a candidate is the mean over the crops, the held-out
@@ -48,7 +49,8 @@ from evaluation.geometry.primitive import select_keypoints, solve_pnp
 from evaluation.geometry.symmetry import symmetry_transforms
 from prima6d_common.progress import ProgressCallback
 
-from .config import DataConfig
+from .boxfit import refine_with_box
+from .config import POSE_FIT, DataConfig
 from .crop import to_image
 from .losses import keypoint_error_px
 from .nets import PrimA6D, normalize
@@ -89,7 +91,7 @@ def pose_score(R: np.ndarray, t: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, K
 @torch.no_grad()
 def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: DataConfig, n: int = 256,
               seed: int = 0, device: torch.device | str = "cpu",
-              progress: ProgressCallback | None = None) -> dict:
+              progress: ProgressCallback | None = None, fit: str = POSE_FIT) -> dict:
     """Choose sigma_o for one object's network (see the module docstring).
 
     Args:
@@ -101,6 +103,8 @@ def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: D
         n: the number of crops.
         seed: seed of the crop sample.
         device: torch device.
+        fit: the pose fit scored, as ``model predict --fit``: ``box`` (PnP, then the box fit
+            on the render's box of the projected model) or ``pnp``.
         progress: ``progress(task, done, total, metrics)`` after each batch of renders
             (task ``"obj N calibration: crops"``) and each candidate threshold
             (``"obj N calibration"``, metrics ``{"best"}``: the best score so far), or None.
@@ -140,17 +144,30 @@ def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: D
     kp_img = [to_image(kp[j], items[j]["box"].numpy(), size) for j in range(len(items))]
     rows = []
     thresholds = candidates(sigma)
-    for s_o in thresholds:
-        estimates, f_ssd, f_spd = 0, 0.0, 0.0
-        for j, it in enumerate(items):
+    image_size = (cfg.online.width, cfg.online.height)
+    scored: dict[tuple[int, bytes], tuple[float, float] | None] = {}  # (crop, valid axes) -> score
+
+    def score(j: int, s_o: float) -> tuple[float, float] | None:
+        key = (j, (sigma[j] < s_o).tobytes())
+        if key not in scored:
+            it = items[j]
             sel = select_keypoints(kp_img[j], sigma[j], s_o, info.diameter)
             pose = None if sel is None else solve_pnp(sel[0], sel[1], K)
-            if pose is None:
+            if pose is not None and fit == "box":
+                boxed = refine_with_box(*pose, sel[0], sel[1], K, hull, it["bbox"].numpy(), image_size)
+                pose = pose if boxed is None else boxed
+            scored[key] = None if pose is None else pose_score(
+                *pose, it["R"].numpy(), it["t"].numpy(), K, pts, hull, sym_R, sym_t, info.diameter, cfg.online.width)
+        return scored[key]
+
+    for s_o in thresholds:
+        estimates, f_ssd, f_spd = 0, 0.0, 0.0
+        for j in range(len(items)):
+            ab = score(j, s_o)
+            if ab is None:
                 continue
             estimates += 1
-            a, b = pose_score(*pose, it["R"].numpy(), it["t"].numpy(), K, pts, hull, sym_R, sym_t, info.diameter,
-                              cfg.online.width)
-            f_ssd, f_spd = f_ssd + a, f_spd + b
+            f_ssd, f_spd = f_ssd + ab[0], f_spd + ab[1]
         n_items = max(len(items), 1)
         rows.append({"sigma_o": s_o, "estimates": estimates, "score": (f_ssd + f_spd) / (2 * n_items),
                      "ar_mssd": f_ssd / n_items, "ar_mspd": f_spd / n_items})

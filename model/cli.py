@@ -12,7 +12,7 @@ from prima6d_common.cli import OptionError, parse_obj_ids, parse_sets, renamed, 
 from prima6d_common.config import ConfigError
 from prima6d_common.progress import progress
 
-from .config import DETECTIONS
+from .config import DETECTIONS, POSE_FIT
 
 app = typer.Typer(help="PrimA6D++ pose network: training and inference.",
                   no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
@@ -116,6 +116,8 @@ def predict(
                                              "||sigma_valid|| < this.")] = SIGMA_ICP,
     obj_ids: Annotated[list[str] | None, typer.Option("--obj-ids", metavar="IDS", help="Object ids: 10,5 or repeated "
                                                       "(default: those of the run).")] = None,
+    fit: Annotated[str, typer.Option("--fit", help="box (PnP, then the pose that fits the keypoints and fills the "
+                                     "detection's box) or pnp (PnP alone, as the paper).")] = POSE_FIT,
     device: DeviceOpt = "auto",
     old_data: OldDataOpt = None,
     old_weights: Annotated[Path | None, typer.Option("--weights", hidden=True, help="Old name of --run.")] = None,
@@ -136,11 +138,13 @@ def predict(
     ids = parse_obj_ids(renamed(obj_ids, old_objects, "--obj-ids", "--objects"))
     if detections not in ("segnet", "gt"):
         raise OptionError("--detections", f"{detections!r}: expected segnet or gt")
+    if fit not in ("box", "pnp"):
+        raise OptionError("--fit", f"{fit!r}: expected box or pnp")
     with progress(TextColumn("[bold]images"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   name="images") as prog:
         task = prog.add_task("", total=None)
         s = run_predict(data, split, weights, out, detections, sigma_o, icp, sigma_icp, device, ids,
-                        progress=lambda d, t: prog.update(task, completed=d, total=t))
+                        progress=lambda d, t: prog.update(task, completed=d, total=t), fit=fit)
     used = ", ".join(f"{o}: {v:.3g}" for o, v in s["sigma_o"].items())
     typer.echo(f"{s['estimates']} estimates from {s['detections']} detections in {s['images']} images"
                + (f" ({s['refined']} refined by ICP)" if icp else "")

@@ -18,6 +18,9 @@ from prima6d_common.config import ConfigError, StrictConfig, load_yaml
 #: Default source of the 2D detections of ``model predict`` (library and CLI alike): the run's
 #: segmentation network, since test images have no ground truth.
 DETECTIONS = "segnet"
+#: Default pose fit of ``model predict``: ``box`` (PnP, then the pose that fits the keypoints
+#: and fills the detection's box: model/boxfit.py) or ``pnp`` (PnP alone, as the paper).
+POSE_FIT = "box"
 
 __all__ = ["ConfigError", "DataConfig", "ModelConfig", "NetConfig", "OnlineConfig", "SegConfig", "SigmaFitConfig",
            "TrainConfig", "load_config"]

@@ -429,7 +429,8 @@ class OnlineCrops(IterableDataset):
     ``primitives`` (3 axes, 3, S, S) float32 in [0, 1], ``keypoints`` (3, 14, 2) float32
     crop px, ``box`` (3,) float64 (u0, v0, side) px in the sheet (camera
     :func:`camera_matrix`), ``index`` a running count, ``R`` (3, 3) and ``t`` (3,) mm the
-    pose.
+    pose, ``bbox`` (4,) float64 (x, y, w, h) px the box of the projected model in the sheet
+    (BOP's bbox_obj).
 
     Randomness comes from (seed, start, worker id) only; ``start`` (the first epoch of a
     run, or of its resumption) makes a resumed run see new samples. The renderers are made
@@ -484,4 +485,5 @@ class OnlineCrops(IterableDataset):
         prims = ren.primitive_crops(sheet, k, box, S)
         kp = keypoint_targets(sheet.R[k], sheet.t[k], sheet.K, self.diameter, box, S)
         return {**crop_item(rgb, prims, kp, box, count),
-                "R": torch.from_numpy(sheet.R[k]), "t": torch.from_numpy(sheet.t[k])}
+                "R": torch.from_numpy(sheet.R[k]), "t": torch.from_numpy(sheet.t[k]),
+                "bbox": torch.from_numpy(np.asarray(sheet.boxes[k], np.float64))}

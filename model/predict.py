@@ -1,5 +1,6 @@
 """Inference: image -> detections -> crops -> primitives, keypoints, sigmas -> Algorithm 1
--> PnP -> (ICP on depth) -> BOP results CSV and the uncertainty sidecar.
+-> PnP -> the box fit -> (ICP on depth) -> BOP results CSV and the uncertainty
+sidecar.
 
 Detections come from the segmentation network (``segnet``: connected components of each
 class) or from the ground truth (``gt``: the visible masks and boxes of
@@ -50,7 +51,8 @@ from evaluation.bop import (
 from evaluation.geometry.primitive import SIGMA_ICP, SIGMA_O, select_keypoints, solve_pnp
 from prima6d_common.tmpfiles import clean_stale
 
-from .config import DETECTIONS
+from .boxfit import refine_with_box
+from .config import DETECTIONS, POSE_FIT
 from .crop import crop_box, crop_image, to_image
 from .icp import IcpResult, ModelSurface, align_centroids, backproject, icp
 from .nets import PrimA6D, SegNet, normalize
@@ -84,6 +86,7 @@ class PoseNet:
     crop_size: int
     box_scale: float
     surface: ModelSurface | None = None
+    hull: np.ndarray | None = None  # (n, 3) mm convex-hull vertices, for the box fit
     sigma_o: float | None = None  # calibrated at training (model.calibrate), None if not
 
 
@@ -182,7 +185,9 @@ def segment(net: SegNet, settings: dict, rgb: np.ndarray, device: torch.device |
             if area < settings["min_area"]:
                 continue
             m = comp == k
-            dets.append(Detection(obj_id, (float(x0), float(y0), float(w), float(h)), m, float(prob[c][m].mean())))
+            # OpenCV's width counts the columns; BOP's box is x_max - x_min
+            dets.append(Detection(obj_id, (float(x0), float(y0), float(w - 1), float(h - 1)), m,
+                                  float(prob[c][m].mean())))
         dets.sort(key=lambda d: -d.score)
         if max_per_object is not None:
             dets = dets[: max_per_object.get(obj_id, 0)]
@@ -252,8 +257,14 @@ def infer(nets: dict[int, PoseNet], rgb: np.ndarray, dets: list[Detection], devi
 
 
 def estimate(pred: Prediction, pn: PoseNet, K: np.ndarray, sigma_o: float, depth: np.ndarray | None = None,
-             sigma_icp: float | None = None) -> tuple[np.ndarray, np.ndarray, float, bool] | None:
-    """Algorithm 1, PnP and, optionally, ICP on depth.
+             sigma_icp: float | None = None, image_size: tuple[int, int] | None = None
+             ) -> tuple[np.ndarray, np.ndarray, float, bool] | None:
+    """Algorithm 1, PnP, the box fit and, optionally, ICP on depth.
+
+    The box fit (:func:`model.boxfit.refine_with_box`: the pose that fits the keypoints and
+    fills the detection's box) replaces PnP's pose when ``pn.hull`` and ``image_size`` are
+    given, the box has three edges inside the image and ICP does not refine the pose (ICP
+    starts from PnP's pose: from the box fit's, RGB-D AR fell, docs/model.md "The box fit").
 
     ICP runs when ``sigma_icp`` is set, ``depth`` and the detection's mask exist and
     ||sigma_valid|| < sigma_icp: from the PnP pose, else (no match within its gate of a
@@ -266,6 +277,7 @@ def estimate(pred: Prediction, pn: PoseNet, K: np.ndarray, sigma_o: float, depth
         sigma_o: validity threshold of an axis.
         depth: (H, W) depth image, mm, or None.
         sigma_icp: ICP threshold on ||sigma_valid||; None for no ICP.
+        image_size: (width, height) px of the image, for the box fit.
 
     Returns:
         (R (3, 3), t (3,) mm, ||sigma_valid||, refined), or None when no axis is valid or
@@ -278,6 +290,9 @@ def estimate(pred: Prediction, pn: PoseNet, K: np.ndarray, sigma_o: float, depth
     if pose is None:
         return None
     R, t = pose
+    boxed = None
+    if pn.hull is not None and image_size is not None:
+        boxed = refine_with_box(R, t, sel[0], sel[1], K, pn.hull, pred.det.bbox, image_size)
     valid = pred.sigma < sigma_o
     norm = float(np.linalg.norm(pred.sigma[valid]))
     refined = False
@@ -294,6 +309,8 @@ def estimate(pred: Prediction, pn: PoseNet, K: np.ndarray, sigma_o: float, depth
                 res = icp(obs, pn.surface, R, align_centroids(obs, pn.surface, R, t), max_distance=gate)
             if fits(res):
                 R, t, refined = res.R, res.t, True
+    if boxed is not None and not refined:
+        R, t = boxed
     return R, t, norm, refined
 
 
@@ -310,7 +327,7 @@ def _targets(dataset: Path, split: str) -> dict[tuple[int, int], dict[int, int]]
 def predict(dataset: str | Path, split: str, run: str | Path, out: str | Path, detections: str = DETECTIONS,
             sigma_o: float | None = None, use_icp: bool = False, sigma_icp: float = SIGMA_ICP, device: str = "auto",
             obj_ids: list[int] | None = None, scene_ids: list[int] | None = None,
-            progress: Callable[[int, int], None] | None = None) -> dict[str, float]:
+            progress: Callable[[int, int], None] | None = None, fit: str = POSE_FIT) -> dict[str, float]:
     """Estimate the poses in a split and write ``out`` (BOP CSV) and its uncertainty sidecar.
 
     Images: those of ``{split}_targets_bop19.json`` when the dataset has it (objects and
@@ -332,6 +349,8 @@ def predict(dataset: str | Path, split: str, run: str | Path, out: str | Path, d
         obj_ids: the objects to estimate; None for all of the run's.
         scene_ids: the scenes; None for all.
         progress: progress(done, total), called per image.
+        fit: ``box`` (PnP, then the pose that fits the keypoints and fills the detection's
+            box: :func:`model.boxfit.refine_with_box`) or ``pnp`` (PnP alone, as the paper).
 
     Returns:
         A summary: images, detections, estimates, refined, crops per second of the
@@ -341,14 +360,18 @@ def predict(dataset: str | Path, split: str, run: str | Path, out: str | Path, d
     clean_stale(out.parent)  # temporaries of a killed earlier run
     if detections not in ("gt", "segnet"):
         raise ValueError(f"--detections must be gt or segnet, got {detections!r}")
+    if fit not in ("box", "pnp"):
+        raise ValueError(f"--fit must be box or pnp, got {fit!r}")
     dev = resolve_device(device)
     nets = load_pose_nets(run, obj_ids, dev)
     thresholds = {o: sigma_o if sigma_o is not None else (pn.sigma_o if pn.sigma_o is not None else SIGMA_O)
                   for o, pn in nets.items()}
-    if use_icp:
+    if use_icp or fit == "box":
         mdir = models_dir(dataset)
         for o, pn in nets.items():
-            pn.surface = ModelSurface.from_mesh(load_model(model_path(mdir, o)))
+            mesh = load_model(model_path(mdir, o))
+            pn.surface = ModelSurface.from_mesh(mesh) if use_icp else None
+            pn.hull = np.asarray(mesh.convex_hull.vertices, np.float64) if fit == "box" else None
     seg = load_segnet(run, dev) if detections == "segnet" else None
     targets = _targets(dataset, split)
     split_dir(dataset, split)
@@ -394,7 +417,8 @@ def predict(dataset: str | Path, split: str, run: str | Path, out: str | Path, d
         rows = []
         for p in preds:
             pn = nets[p.det.obj_id]
-            r = estimate(p, pn, cam.K, thresholds[p.det.obj_id], depth, sigma_icp if use_icp else None)
+            r = estimate(p, pn, cam.K, thresholds[p.det.obj_id], depth, sigma_icp if use_icp else None,
+                         (rgb.shape[1], rgb.shape[0]))
             if r is None:
                 continue
             R, t, norm, refined = r

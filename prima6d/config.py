@@ -13,6 +13,7 @@ from typing import Literal
 from pydantic import Field
 
 from evaluation.geometry.primitive import SIGMA_ICP, SIGMA_O
+from model.config import POSE_FIT
 from prima6d_common.config import ConfigError, StrictConfig, load_yaml
 
 __all__ = ["ConfigError", "DemoConfig", "load_config"]
@@ -47,6 +48,8 @@ class Model(StrictConfig):
     # training and stored with the weights (train.calibrate), else the paper's 0.4
     sigma_o: float | None = Field(SIGMA_O, ge=0)
     sigma_icp: float = Field(SIGMA_ICP, ge=0)  # ICP only when ||sigma_valid|| < sigma_icp
+    # box: PnP, then the pose that fits the keypoints and fills the box; pnp: PnP alone (paper)
+    fit: Literal["box", "pnp"] = POSE_FIT
 
 
 class Evaluate(StrictConfig):

@@ -167,7 +167,7 @@ def predict_stage(cfg: DemoConfig, out: Path, method: str, sigma_o: float | None
     return Stage(
         f"predict-{method}", f"single view, {'RGB + ICP on depth' if icp else 'RGB'}, sigma_o {so} (model predict)",
         (console_script("model"), "predict", "--dataset", str(out / DATASET), "--split", "test", "--run", str(out / "run"),
-         "--out", str(result_path(out, method)), "--detections", m.detections,
+         "--out", str(result_path(out, method)), "--detections", m.detections, "--fit", m.fit,
          *([] if sigma_o is None else ["--sigma-o", f"{sigma_o:g}"]),
          *(["--icp", "--sigma-icp", f"{m.sigma_icp:g}"] if icp else [])),
         (result_path(out, method),))

@@ -129,6 +129,10 @@ def test_predict_errors_are_one_line(crop_set, tmp_path):
     r = _cli("predict", "--dataset", str(crop_set), "--split", "train_pbr", "--run", str(tmp_path / "none"),
              "--out", str(tmp_path / "x_y-z.csv"), "--detections", "gt", check=False)
     assert r.returncode == 2 and "run.json" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    r = _cli("predict", "--dataset", str(crop_set), "--split", "train_pbr", "--run", str(tmp_path / "none"),
+             "--out", str(tmp_path / "x_y-z.csv"), "--fit", "depth", check=False)
+    assert r.returncode == 2 and "--fit" in r.stderr and "'depth'" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
     r = _cli("train", "--dataset", str(crop_set), "--obj-ids", "77", "--config", str(TINY), "--run",
              str(tmp_path / "r"), check=False)
     assert r.returncode == 2 and "77" in r.stderr and len(r.stderr.strip().splitlines()) == 1

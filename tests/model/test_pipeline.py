@@ -65,3 +65,46 @@ def test_icp_refines_a_noisy_pnp_pose_on_depth(scene):
     # ICP only when the uncertainty is low enough
     _, _, _, gated = estimate(p, pn, K, 0.4, depth=depth, sigma_icp=0.1)
     assert not gated
+
+
+
+def _boxed(pn: PoseNet, builtin_set) -> PoseNet:
+    hull = np.asarray(load_model(builtin_set.model_path(10)).convex_hull.vertices)
+    return PoseNet(pn.net, pn.obj_id, pn.diameter, pn.crop_size, pn.box_scale, hull=hull)
+
+
+def _mask_box(depth: np.ndarray) -> tuple[float, float, float, float]:
+    ys, xs = np.nonzero(depth > 0)  # BOP: w = x_max - x_min
+    return (float(xs.min()), float(ys.min()), float(xs.max() - xs.min()), float(ys.max() - ys.min()))
+
+
+def test_the_box_fit_keeps_an_exact_pose(scene, builtin_set):
+    """Exact keypoints and the rendered silhouette's box: the pose stays the GT one to within
+    the box's pixel rounding. Each edge is within half a pixel of the silhouette's: in depth
+    that is ~1 px of the box's width; in rotation, half a pixel at the box's ~40 px radius
+    is ~0.7 deg, so twice that bounds it."""
+    pn, depth = scene
+    p = _pred(pn, depth, (0.1, 0.1, 0.1))
+    p.det.bbox = _mask_box(depth)
+    R, t, _, _ = estimate(p, _boxed(pn, builtin_set), K, 0.4, image_size=(640, 480))
+    side = min(p.det.bbox[2], p.det.bbox[3]) + 1
+    assert abs(t[2] - T_GT[2]) < T_GT[2] / side
+    angle = np.degrees(np.arccos(np.clip((np.trace(R.T @ R_GT) - 1) / 2, -1, 1)))
+    assert angle < 2 * np.degrees(0.5 / 40)
+
+
+def test_the_box_pulls_in_the_depth_of_shrunk_keypoints(scene, builtin_set):
+    """Keypoints shrunk 10 % about their centroid put PnP's object ~10 % too far; the box,
+    which the shrink does not touch, pulls the depth in."""
+    pn, depth = scene
+    p = _pred(pn, depth, (0.1, 0.1, 0.1))
+    c = p.keypoints.reshape(-1, 2).mean(axis=0)
+    p.keypoints = c + 0.9 * (p.keypoints - c)
+    p.det.bbox = _mask_box(depth)
+    _, t0, _, _ = estimate(p, pn, K, 0.4)
+    assert t0[2] / T_GT[2] > 1.08
+    boxed = _boxed(pn, builtin_set)
+    _, t1, _, _ = estimate(p, boxed, K, 0.4, image_size=(640, 480))
+    assert abs(t1[2] - T_GT[2]) < 0.5 * abs(t0[2] - T_GT[2])
+    # without the image size (or the hull) the pose stays PnP's
+    np.testing.assert_array_equal(estimate(p, boxed, K, 0.4)[1], t0)
