@@ -108,3 +108,24 @@ def test_the_box_pulls_in_the_depth_of_shrunk_keypoints(scene, builtin_set):
     assert abs(t1[2] - T_GT[2]) < 0.5 * abs(t0[2] - T_GT[2])
     # without the image size (or the hull) the pose stays PnP's
     np.testing.assert_array_equal(estimate(p, boxed, K, 0.4)[1], t0)
+
+
+def test_icp_starts_from_pnp_and_the_box_fit_stays_where_icp_does_not_refine(scene, builtin_set):
+    pn, depth = scene
+    p = _pred(pn, depth, (0.1, 0.1, 0.1), noise_px=2.0, seed=3)
+    p.det.bbox = _mask_box(depth)
+    both = _boxed(pn, builtin_set)
+    both.surface = pn.surface
+    size = (640, 480)
+    R0, t0, _, refined0 = estimate(p, pn, K, 0.4, depth=depth, sigma_icp=0.4)
+    R1, t1, _, refined1 = estimate(p, both, K, 0.4, depth=depth, sigma_icp=0.4, image_size=size)
+    assert refined0 and refined1
+    np.testing.assert_array_equal(t1, t0)  # the same ICP from the same PnP pose
+    np.testing.assert_array_equal(R1, R0)
+    # gated off (sigma_icp below ||sigma_valid||): the box fit's pose, as without depth
+    R2, t2, _, refined2 = estimate(p, both, K, 0.4, depth=depth, sigma_icp=0.1, image_size=size)
+    R3, t3, _, _ = estimate(p, both, K, 0.4, image_size=size)
+    assert not refined2
+    np.testing.assert_array_equal(t2, t3)
+    np.testing.assert_array_equal(R2, R3)
+    assert np.linalg.norm(t3 - estimate(p, pn, K, 0.4)[1]) > 0  # and it is not PnP's
