@@ -118,6 +118,7 @@ def plan(cfg: DemoConfig, out: Path) -> list[Stage]:
               (console_script("model"), "train", "--dataset", str(data), "--split", "train_pbr", "--run", str(run),
                "--obj-ids", ",".join(map(str, cfg.objects)), "--config", str(m.config),
                *(["--epochs", str(m.epochs)] if m.epochs else []),
+               *(a for kv in m.set for a in ("--set", kv)),
                "--segnet" if m.detections == "segnet" else "--no-segnet", "--resume"),
               (run / "run.json",)),
     ]
