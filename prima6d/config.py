@@ -42,7 +42,7 @@ class Model(StrictConfig):
 
     config: Path = Path("configs/model/tiny.yaml")
     epochs: int | None = Field(None, ge=1)  # None = the model config's
-    set: list[str] = []  # overrides of the model config, KEY=VALUE (model train --set)
+    set: list[str] = Field(default_factory=list)  # overrides of the model config, KEY=VALUE (model train --set)
     # gt: boxes of the GT visible masks (the segnet is not trained); segnet: train it and detect with it
     detections: Literal["gt", "segnet"] = "gt"
     # Algorithm 1: an axis is valid when sigma < sigma_o; null = the threshold calibrated at
