@@ -160,3 +160,13 @@ def test_a_terminated_demo_ends_its_running_stage(tmp_path):
     assert parent.wait(timeout=40) == 128 + signal.SIGTERM
     with pytest.raises(ProcessLookupError):
         os.kill(child, 0)
+
+
+def test_model_overrides_reach_training_and_the_pose_fit_reaches_every_prediction(tmp_path):
+    cfg = load_config(QUICK, **{"model.set": ["train.sigma_fit.crops=64", "train.lr=0.01"], "model.fit": "pnp"})
+    st = {s.name: s for s in plan(cfg, tmp_path)}
+    argv = list(st["train"].argv)
+    sets = [argv[i + 1] for i, a in enumerate(argv) if a == "--set"]
+    assert sets == ["train.sigma_fit.crops=64", "train.lr=0.01"]
+    predicts = [s for name, s in st.items() if name.startswith("predict-")]
+    assert predicts and all(s.argv[s.argv.index("--fit") + 1] == "pnp" for s in predicts)
