@@ -4,7 +4,7 @@ Estimation Using Deep Learning and Geometry", CVPR 2017).
 
 Why: PnP on the 42 primitive keypoints sets the depth from their spread, which spans about
 half the object; on a CPU-trained network that spread errs by several percent and so does
-the depth (docs/model.md, "Translation from the box"). The box spans the whole silhouette
+the depth (docs/model.md, "The box fit"). The box spans the whole silhouette
 and its edges are known to a pixel. With the rotation from PnP, the four edges give four
 equations in the three unknowns of t.
 
@@ -21,8 +21,10 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
+from evaluation.errors import project, transform
+
 #: Default noise of a keypoint (px) and of a box edge (px) in :func:`refine_with_box`; their
-#: ratio, not their size, sets the solution (docs/model.md, "Translation from the box").
+#: ratio, not their size, sets the solution (docs/model.md, "The box fit").
 KEYPOINT_PX, EDGE_PX = 4.0, 0.5
 
 
@@ -37,22 +39,6 @@ def box_edges(bbox_xywh: tuple[float, float, float, float] | np.ndarray) -> np.n
     """
     x, y, w, h = (float(v) for v in bbox_xywh)
     return np.array([x, y, x + w + 1.0, y + h + 1.0])
-
-
-def project(points: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Project model points.
-
-    Args:
-        points: (n, 3) model points, mm.
-        R, t: (3, 3), (3,) mm model-to-camera pose.
-        K: (3, 3) intrinsics, px.
-
-    Returns:
-        ((n, 2) image points px, (n, 3) camera-frame points mm).
-    """
-    X = points @ R.T + t
-    uv = X[:, :2] / X[:, 2:3] * (K[0, 0], K[1, 1]) + (K[0, 2], K[1, 2])
-    return uv, X
 
 
 def box_translation(R: np.ndarray, t: np.ndarray, points: np.ndarray, K: np.ndarray,
@@ -77,16 +63,22 @@ def box_translation(R: np.ndarray, t: np.ndarray, points: np.ndarray, K: np.ndar
         fit leaves the space in front of the camera.
     """
     edges = box_edges(bbox_xywh)
-    use = _inside(edges, image_size)
+    return _fit_translation(R, t, points, K, edges, _inside(edges, image_size), iterations)
+
+
+def _fit_translation(R: np.ndarray, t: np.ndarray, points: np.ndarray, K: np.ndarray, edges: np.ndarray,
+                     use: np.ndarray, iterations: int = 20) -> np.ndarray | None:
+    """:func:`box_translation` on the box's ``edges`` (4,) px, of which ``use`` (4,) bool count."""
     if use.sum() < 3:
         return None
     fx, fy = K[0, 0], K[1, 1]
     t = np.asarray(t, float).copy()
     rows = np.flatnonzero(use)
     for _ in range(iterations):
-        uv, X = project(points, R, t, K)
+        X = transform(R, t, points)
         if np.any(X[:, 2] <= 0):
             return None
+        uv = project(X, K)
         ext = (uv[:, 0].argmin(), uv[:, 1].argmin(), uv[:, 0].argmax(), uv[:, 1].argmax())
         r = np.empty(4)
         J = np.zeros((4, 3))
@@ -100,8 +92,7 @@ def box_translation(R: np.ndarray, t: np.ndarray, points: np.ndarray, K: np.ndar
         t = t + step
         if np.abs(step).max() < 1e-4:
             break
-    uv, X = project(points, R, t, K)
-    if np.any(X[:, 2] <= 0) or not np.all(np.isfinite(t)):
+    if not np.all(np.isfinite(t)) or np.any(transform(R, t, points)[:, 2] <= 0):
         return None
     return t
 
@@ -134,24 +125,23 @@ def refine_with_box(R: np.ndarray, t: np.ndarray, pts_2d: np.ndarray, pts_3d: np
         (R (3, 3), t (3,) mm), or None when the box has fewer than three edges inside the
         image or the fit fails (non-finite, or behind the camera).
     """
-    t_box = box_translation(R, t, points, K, bbox_xywh, image_size)
-    if t_box is None:
-        return None
     edges = box_edges(bbox_xywh)
     use = _inside(edges, image_size)
-    p2 = np.asarray(pts_2d, np.float64)
+    t_box = _fit_translation(R, t, points, K, edges, use)
+    if t_box is None:
+        return None
+    p2, p3 = np.asarray(pts_2d, np.float64), np.asarray(pts_3d, np.float64)
 
     def residuals(x: np.ndarray) -> np.ndarray:
         Rx = cv2.Rodrigues(x[:3])[0]
-        uv, _ = project(np.asarray(pts_3d, np.float64), Rx, x[3:], K)
-        uh, _ = project(points, Rx, x[3:], K)
+        uv = project(transform(Rx, x[3:], p3), K)
+        uh = project(transform(Rx, x[3:], points), K)
         ext = np.array([uh[:, 0].min(), uh[:, 1].min(), uh[:, 0].max(), uh[:, 1].max()])
         return np.concatenate([((uv - p2) / keypoint_px).ravel(), ((ext - edges) / edge_px)[use]])
 
     x0 = np.concatenate([cv2.Rodrigues(np.asarray(R, np.float64))[0].ravel(), t_box])
     x = least_squares(residuals, x0, method="lm").x
     R1, t1 = cv2.Rodrigues(x[:3])[0], x[3:]
-    _, X = project(points, R1, t1, K)
-    if not np.all(np.isfinite(x)) or np.any(X[:, 2] <= 0):
+    if not np.all(np.isfinite(x)) or np.any(transform(R1, t1, points)[:, 2] <= 0):
         return None
     return R1, t1

@@ -12,7 +12,7 @@ from prima6d_common.cli import OptionError, parse_obj_ids, parse_sets, renamed, 
 from prima6d_common.config import ConfigError
 from prima6d_common.progress import progress
 
-from .config import DETECTIONS, POSE_FIT
+from .config import DETECTIONS, POSE_FIT, POSE_FITS
 
 app = typer.Typer(help="PrimA6D++ pose network: training and inference.",
                   no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
@@ -138,8 +138,8 @@ def predict(
     ids = parse_obj_ids(renamed(obj_ids, old_objects, "--obj-ids", "--objects"))
     if detections not in ("segnet", "gt"):
         raise OptionError("--detections", f"{detections!r}: expected segnet or gt")
-    if fit not in ("box", "pnp"):
-        raise OptionError("--fit", f"{fit!r}: expected box or pnp")
+    if fit not in POSE_FITS:
+        raise OptionError("--fit", f"{fit!r}: expected {' or '.join(POSE_FITS)}")
     with progress(TextColumn("[bold]images"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                   name="images") as prog:
         task = prog.add_task("", total=None)

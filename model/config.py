@@ -21,6 +21,7 @@ DETECTIONS = "segnet"
 #: Default pose fit of ``model predict``: ``box`` (PnP, then the pose that fits the keypoints
 #: and fills the detection's box: model/boxfit.py) or ``pnp`` (PnP alone, as the paper).
 POSE_FIT = "box"
+POSE_FITS = ("box", "pnp")
 
 __all__ = ["ConfigError", "DataConfig", "ModelConfig", "NetConfig", "OnlineConfig", "SegConfig", "SigmaFitConfig",
            "TrainConfig", "load_config"]

@@ -48,11 +48,12 @@ from evaluation.bop import (
     write_results,
     write_uncertainty,
 )
+from evaluation.errors import hull_points
 from evaluation.geometry.primitive import SIGMA_ICP, SIGMA_O, select_keypoints, solve_pnp
 from prima6d_common.tmpfiles import clean_stale
 
 from .boxfit import refine_with_box
-from .config import DETECTIONS, POSE_FIT
+from .config import DETECTIONS, POSE_FIT, POSE_FITS
 from .crop import crop_box, crop_image, to_image
 from .icp import IcpResult, ModelSurface, align_centroids, backproject, icp
 from .nets import PrimA6D, SegNet, normalize
@@ -290,9 +291,6 @@ def estimate(pred: Prediction, pn: PoseNet, K: np.ndarray, sigma_o: float, depth
     if pose is None:
         return None
     R, t = pose
-    boxed = None
-    if pn.hull is not None and image_size is not None:
-        boxed = refine_with_box(R, t, sel[0], sel[1], K, pn.hull, pred.det.bbox, image_size)
     valid = pred.sigma < sigma_o
     norm = float(np.linalg.norm(pred.sigma[valid]))
     refined = False
@@ -309,8 +307,9 @@ def estimate(pred: Prediction, pn: PoseNet, K: np.ndarray, sigma_o: float, depth
                 res = icp(obs, pn.surface, R, align_centroids(obs, pn.surface, R, t), max_distance=gate)
             if fits(res):
                 R, t, refined = res.R, res.t, True
-    if boxed is not None and not refined:
-        R, t = boxed
+    if not refined and pn.hull is not None and image_size is not None:
+        boxed = refine_with_box(R, t, sel[0], sel[1], K, pn.hull, pred.det.bbox, image_size)
+        R, t = (R, t) if boxed is None else boxed
     return R, t, norm, refined
 
 
@@ -360,8 +359,8 @@ def predict(dataset: str | Path, split: str, run: str | Path, out: str | Path, d
     clean_stale(out.parent)  # temporaries of a killed earlier run
     if detections not in ("gt", "segnet"):
         raise ValueError(f"--detections must be gt or segnet, got {detections!r}")
-    if fit not in ("box", "pnp"):
-        raise ValueError(f"--fit must be box or pnp, got {fit!r}")
+    if fit not in POSE_FITS:
+        raise ValueError(f"--fit must be one of {', '.join(POSE_FITS)}, got {fit!r}")
     dev = resolve_device(device)
     nets = load_pose_nets(run, obj_ids, dev)
     thresholds = {o: sigma_o if sigma_o is not None else (pn.sigma_o if pn.sigma_o is not None else SIGMA_O)
@@ -371,7 +370,7 @@ def predict(dataset: str | Path, split: str, run: str | Path, out: str | Path, d
         for o, pn in nets.items():
             mesh = load_model(model_path(mdir, o))
             pn.surface = ModelSurface.from_mesh(mesh) if use_icp else None
-            pn.hull = np.asarray(mesh.convex_hull.vertices, np.float64) if fit == "box" else None
+            pn.hull = hull_points(np.asarray(mesh.vertices, np.float64)) if fit == "box" else None
     seg = load_segnet(run, dev) if detections == "segnet" else None
     targets = _targets(dataset, split)
     split_dir(dataset, split)
