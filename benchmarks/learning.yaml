@@ -1,5 +1,5 @@
 # benchmarks/learning.py: the CPU recipe (configs/model/cpu.yaml) on objects 10 (l_bracket,
-# asymmetric) and 5 (hex_nut, 6-fold symmetric), ~30 min of training each on 2 cores, tested
+# asymmetric) and 5 (hex_nut, 6-fold symmetric), ~45 min of training each on 2 cores, tested
 # on rendered robot scans that training never sees. A few path-traced images are rendered
 # only as backgrounds for the online crops. Format: configs/demo/*.yaml.
 objects: [10, 5]
