@@ -7,6 +7,7 @@
 objects: [10, 5]
 train: {datagen: configs/datagen/demo-train.yaml, scenes: 8, seed: 0}
 scans: {datagen: configs/datagen/demo-train.yaml, scenes: 2, frames: 12, seed: 1000}
-model: {config: configs/model/cpu.yaml, epochs: 10, detections: gt, sigma_o: null, sigma_icp: .inf}
+model: {config: configs/model/cpu.yaml, epochs: 10, set: ["train.sigma_fit.crops=1536", "train.sigma_fit.epochs=20"],
+        detections: gt, sigma_o: null, sigma_icp: .inf}
 slam: configs/slam/default.yaml
 evaluate: {metrics: "bop,add,auc", workers: 1}

@@ -170,3 +170,11 @@ def test_model_overrides_reach_training_and_the_pose_fit_reaches_every_predictio
     assert sets == ["train.sigma_fit.crops=64", "train.lr=0.01"]
     predicts = [s for name, s in st.items() if name.startswith("predict-")]
     assert predicts and all(s.argv[s.argv.index("--fit") + 1] == "pnp" for s in predicts)
+
+
+def test_the_paper_benchmark_plans_the_demos_stages(tmp_path):
+    """benchmarks/paper/cpu.yaml is the demo's config, so ``run.py --out out/demo`` reuses a
+    finished ``make demo``: both plan the same commands in the same folder."""
+    demo = plan(load_config(REPO / "configs" / "demo" / "default.yaml"), tmp_path)
+    paper = plan(load_config(REPO / "benchmarks" / "paper" / "cpu.yaml"), tmp_path)
+    assert [(s.name, s.argv) for s in paper] == [(s.name, s.argv) for s in demo]
