@@ -9,8 +9,9 @@ The config is a ``prima6d demo`` config (configs/demo/*.yaml format). Steps:
    source), rendered robot scans of objects 10 (l_bracket, asymmetric) and 5 (hex_nut,
    6-fold symmetric) that training never sees (``datagen scan``, split test), ``model
    train`` with the config's model recipe (``configs/model/cpu.yaml``: crops rendered on
-   the fly), ``model predict`` with GT detections (RGB, and RGB + ICP on depth) at the
-   calibrated sigma_o stored with the weights, ``slam refine`` of both, ``evaluate``;
+   the fly; sigma_o calibrated on the path-traced training images, which are never a
+   training crop), ``model predict`` with GT detections (RGB, and RGB + ICP on depth) at
+   the calibrated sigma_o stored with the weights, ``slam refine`` of both, ``evaluate``;
 2. full axis: the demo's every-axis stage (``model predict --sigma-o inf``), scored the same way;
 3. per object, on the test crops (GT visible boxes, as predict crops them): the SSIM of each
    predicted primitive image against the rendered one (scikit-image, RGB, data range 1);
@@ -110,8 +111,9 @@ def main() -> None:
             "kp_median_px": [float(np.median(kp[:, a])) if len(kp) else None for a in range(3)],
             "spearman_kp": [None if s is None else s["rho"] for s in c.get("spearman_keypoint", [None] * 3)],
             "spearman_add": None if not c.get("spearman_add") else c["spearman_add"]["rho"],
-            # the same on the calibration's held-out online renders (training's domain)
+            # the same on the sigma_o calibration's held-out crops (its source and split)
             "spearman_kp_heldout": cal.get("spearman", [None] * 3),
+            "calibration": f"{cal.get('n')} {cal.get('source', 'online')} crops of {cal.get('split', '?')}",
             "scores": {m: {k: scores[m].get("per_object", {}).get(str(o), {}).get(k) for k, _ in SCORES}
                        for _, m in METHODS},
             "matched": c.get("n_matched", 0),
@@ -157,10 +159,11 @@ def report(cfg, demo_rep: dict, objects: dict) -> str:
     lines = ["# Learning on a CPU (benchmarks/learning.py)", "",
              f"**Scale:** {demo_rep['scale']}.", "",
              ("Test: rendered robot scans never seen in training, GT detections. Scores per object. 'rho on "
-              "held-out renders': sigma against keypoint error on the sigma_o calibration's online crops "
-              "(model/calibrate.py), the training domain."), ""]
+              "the calibration crops': sigma against keypoint error on the held-out crops sigma_o was "
+              "calibrated on (model/calibrate.py; "
+              + "; ".join(f"obj {o}: {v['calibration']}" for o, v in objects.items()) + ")."), ""]
     head = ["object", "minutes", "sigma_o (- = every axis)", "SSIM x/y/z", "kp err x/y/z px", "rho(sigma, kp err) x/y/z",
-            "rho on held-out renders x/y/z", "rho(norm sigma_valid, ADD(-S))"]
+            "rho on the calibration crops x/y/z", "rho(norm sigma_valid, ADD(-S))"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for o, v in objects.items():
         lines.append(f"| {o} | {v['train_minutes']:.1f} | {_f(v['sigma_o'], '.3g')} | "

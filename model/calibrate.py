@@ -1,38 +1,3 @@
-"""The validity threshold sigma_o of Algorithm 1, calibrated on held-out renders and stored
-with the weights.
-
-Why: sigma = exp(xi) is the network's estimate of the mean squared keypoint error per
-coordinate in crop px (``train.kp_scale`` 1, the authors' convention), so the paper's
-sigma_o = 0.4 presumes a network whose good axes err by ~0.6 px. A network trained for
-an hour on a CPU errs by a few px on its good axes, and at 0.4 no axis would be valid; the
-paper's *rule* (use an axis when its sigma says it is reliable) still holds on the
-network's own scale. The threshold is therefore chosen where it matters, on poses:
-
-1. ``n`` held-out crops rendered by the online source (:class:`model.online.OnlineCrops`
-   with a seed training never uses, the training augmentation included);
-2. the network's keypoints and sigmas; keypoints mapped to the render's image;
-3. for each candidate (the 5 %, 10 %, ..., 100 % quantiles of all per-axis sigmas, and
-   infinity = every axis): Algorithm 1 + PnP + the box fit (``model predict``'s default)
-   per crop, scored as BOP19 scores an image
-   with one instance: the fraction of the MSSD thresholds (0.05..0.50 d) and of the MSPD
-   thresholds (5..50 px x 640 / width) the pose passes, averaged (a crop without pose
-   scores 0); the score of a candidate is the mean over the crops, the held-out
-   (AR_mssd + AR_mspd) / 2;
-4. sigma_o = the candidate with the highest score (ties: the larger one).
-
-It also reports, per axis, Spearman's rho of sigma against the mean keypoint error (crop
-px) on the same held-out crops: whether sigma ranks errors where the test scenes' domain
-gap does not enter.
-
-Why that score: it is what the benchmarks report (AR without VSD, which needs depth), and
-it grades every pose, where a single cut such as ADD(-S) < 0.1 d counts none of a
-CPU-trained network's hex-nut poses (0 of 256) and cannot rank thresholds.
-
-``model train`` runs this after the last epoch (``train.calibrate`` crops, 0 = off) and
-writes the result into ``model.pt`` (``sigma_o``) and ``RUN/obj_OBJID/calibration.json``;
-``model predict`` uses it when ``--sigma-o`` is not given.
-"""
-
 from __future__ import annotations
 
 import itertools
@@ -43,20 +8,20 @@ import torch
 
 from evaluation import bop
 from evaluation.bop19 import MSPD_THS, MSSD_THS
-from evaluation.calibration import spearman
+from evaluation.calibration import keypoint_errors, spearman
 from evaluation.errors import hull_points, mspd, mssd
 from evaluation.geometry.primitive import select_keypoints, solve_pnp
 from evaluation.geometry.symmetry import symmetry_transforms
 from prima6d_common.progress import ProgressCallback
 
 from .boxfit import refine_with_box
-from .config import POSE_FIT, DataConfig
-from .crop import to_image
-from .losses import keypoint_error_px
+from .config import CALIBRATION_SOURCES, POSE_FIT, ConfigError, DataConfig
+from .crop import crop_box, crop_image, to_image
 from .nets import PrimA6D, normalize
 
 #: The seed offset of the held-out renders (training streams use seeds < this).
 HELD_OUT_SEED = 987_654
+BATCH = 64
 
 
 def candidates(sigma: np.ndarray) -> list[float]:
@@ -88,43 +53,98 @@ def pose_score(R: np.ndarray, t: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, K
     return float(np.mean(e_ssd < MSSD_THS * diameter)), float(np.mean(e_spd < MSPD_THS))
 
 
+def online_crops(dataset: str | Path, split: str, obj_id: int, cfg: DataConfig, n: int, seed: int = 0,
+                 progress: ProgressCallback | None = None) -> list[dict]:
+    """``n`` held-out renders of the online source (seed ``HELD_OUT_SEED + seed``).
+
+    Returns:
+        Items ``{"crop" (3, S, S) float32 tensor in [0, 1], "box" (3,) (u0, v0, side) px,
+        "bbox" (4,) (x, y, w, h) px of the object, "R" (3, 3), "t" (3,) mm, "K" (3, 3),
+        "size" (width, height) px}``.
+    """
+    from .online import OnlineCrops, camera_matrix
+
+    stream = iter(OnlineCrops(dataset, split, obj_id, cfg, seed=HELD_OUT_SEED + seed))
+    K, size = camera_matrix(cfg.online), (cfg.online.width, cfg.online.height)
+    items: list[dict] = []
+    while len(items) < n:
+        for it in itertools.islice(stream, min(BATCH, n - len(items))):
+            items.append({"crop": it["crop"], "box": it["box"].numpy(), "bbox": it["bbox"].numpy(),
+                          "R": it["R"].numpy(), "t": it["t"].numpy(), "K": K, "size": size})
+        if progress:
+            progress(f"obj {obj_id} calibration: crops", len(items), n, {})
+    stream.close()  # the renderer's GL context goes now
+    return items
+
+
+def dataset_crops(dataset: str | Path, split: str, obj_id: int, cfg: DataConfig, n: int, seed: int = 0,
+                  progress: ProgressCallback | None = None) -> list[dict]:
+    """The object's GT instances in a split (visible fraction >= ``cfg.min_visib_fract``),
+    at most ``n`` (a random subset, seed ``HELD_OUT_SEED + seed``), each cropped around its
+    visible box as ``model predict`` crops a GT detection. Items as :func:`online_crops`,
+    ``bbox`` the visible box.
+
+    Raises:
+        FormatError: the split has no such instance.
+    """
+    from .data import index_instances
+
+    inst = index_instances(dataset, split, [obj_id], cfg.min_visib_fract, cfg.min_px)
+    if not inst:
+        raise bop.FormatError(bop.split_dir(dataset, split), None,
+                              f"no instance of object {obj_id} with visib_fract >= {cfg.min_visib_fract} "
+                              "to calibrate sigma_o on")
+    if len(inst) > n:
+        keep = np.random.default_rng(HELD_OUT_SEED + seed).choice(len(inst), n, replace=False)
+        inst = [inst[i] for i in sorted(keep)]
+    items: list[dict] = []
+    image: tuple[tuple[Path, int], np.ndarray] | None = None
+    for i, it in enumerate(inst, 1):
+        if image is None or image[0] != (it.scene, it.im_id):
+            image = ((it.scene, it.im_id), bop.read_rgb(bop.image_path(it.scene, "rgb", it.im_id)))
+        rgb = image[1]
+        box = crop_box(it.bbox_visib, cfg.box_scale)
+        crop = torch.from_numpy(crop_image(rgb, box, cfg.crop_size)).permute(2, 0, 1).float().div_(255)
+        items.append({"crop": crop, "box": box, "bbox": np.asarray(it.bbox_visib, np.float64), "R": it.R,
+                      "t": it.t, "K": it.K, "size": (rgb.shape[1], rgb.shape[0])})
+        if progress and (i % BATCH == 0 or i == len(inst)):
+            progress(f"obj {obj_id} calibration: crops", i, len(inst), {})
+    return items
+
+
 @torch.no_grad()
 def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: DataConfig, n: int = 256,
               seed: int = 0, device: torch.device | str = "cpu",
-              progress: ProgressCallback | None = None, fit: str = POSE_FIT) -> dict:
+              progress: ProgressCallback | None = None, fit: str = POSE_FIT, source: str = "online") -> dict:
     """Choose sigma_o for one object's network (see the module docstring).
 
     Args:
         net: the object's network.
         dataset: dataset folder.
-        split: the split whose crops it is calibrated on.
+        split: the split: the online renders' background images (``online``) or the
+            instances calibrated on (``dataset``).
         obj_id: the object.
         cfg: the data configuration (crops).
-        n: the number of crops.
+        n: the number of crops (``dataset``: at most).
         seed: seed of the crop sample.
         device: torch device.
-        fit: the pose fit scored, as ``model predict --fit``: ``box`` (PnP, then the box fit
-            on the render's box of the projected model) or ``pnp``.
-        progress: ``progress(task, done, total, metrics)`` after each batch of renders
+        progress: ``progress(task, done, total, metrics)`` after each batch of crops
             (task ``"obj N calibration: crops"``) and each candidate threshold
             (``"obj N calibration"``, metrics ``{"best"}``: the best score so far), or None.
+        fit: the pose fit scored, as ``model predict --fit``: ``box`` (PnP, then the box fit
+            on the crop's object box) or ``pnp``.
+        source: ``online`` or ``dataset`` (module docstring).
 
     Returns:
-        ``{"sigma_o", "n", "score" (at sigma_o), "score_all_axes" (at infinity),
-        "spearman" (3,) rho of sigma against keypoint error per axis (None where undefined),
-        "candidates": [{"sigma_o", "estimates", "score", "ar_mssd", "ar_mspd"}]}``:
-        estimates out of ``n`` crops, scores in [0, 1].
+        ``{"sigma_o", "source", "split", "n", "score" (at sigma_o), "score_all_axes" (at
+        infinity), "spearman" (3,) rho of sigma against keypoint error per axis (None where
+        undefined), "candidates": [{"sigma_o", "estimates", "score", "ar_mssd",
+        "ar_mspd"}]}``: estimates out of ``n`` crops, scores in [0, 1].
     """
-    from .online import OnlineCrops, camera_matrix
-
-    stream = iter(OnlineCrops(dataset, split, obj_id, cfg, seed=HELD_OUT_SEED + seed))
-    items: list[dict] = []
-    while len(items) < n:
-        items += itertools.islice(stream, min(64, n - len(items)))
-        if progress:
-            progress(f"obj {obj_id} calibration: crops", len(items), n, {})
-    stream.close()  # the renderer's GL context goes now
-    K = camera_matrix(cfg.online)
+    if source not in CALIBRATION_SOURCES:
+        raise ValueError(f"train.calibrate_on: {source!r} is not one of {', '.join(CALIBRATION_SOURCES)}")
+    crops = online_crops if source == "online" else dataset_crops
+    items = crops(dataset, split, obj_id, cfg, n, seed, progress)
     mdir = bop.models_dir(dataset)
     info = bop.read_models_info(mdir / "models_info.json")[obj_id]
     sym_R, sym_t = symmetry_transforms(info)
@@ -133,18 +153,16 @@ def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: D
     was_training = net.training
     net.eval()
     kps, sigmas = [], []
-    for i in range(0, len(items), 64):
-        x = torch.stack([it["crop"] for it in items[i:i + 64]]).to(device)
+    for i in range(0, len(items), BATCH):
+        x = torch.stack([it["crop"] for it in items[i:i + BATCH]]).to(device)
         out = net(normalize(x))
         kps.append(out["keypoints"].cpu().numpy().astype(np.float64))
         sigmas.append(out["log_sigma"].exp().cpu().numpy().astype(np.float64))
     net.train(was_training)
     kp, sigma = np.concatenate(kps), np.concatenate(sigmas)
-    size = cfg.crop_size
-    kp_img = [to_image(kp[j], items[j]["box"].numpy(), size) for j in range(len(items))]
+    kp_img = [to_image(kp[j], it["box"], cfg.crop_size) for j, it in enumerate(items)]
     rows = []
     thresholds = candidates(sigma)
-    image_size = (cfg.online.width, cfg.online.height)
     scored: dict[tuple[int, bytes], tuple[float, float] | None] = {}  # (crop, valid axes) -> score
 
     def score(j: int, s_o: float) -> tuple[float, float] | None:
@@ -152,12 +170,12 @@ def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: D
         if key not in scored:
             it = items[j]
             sel = select_keypoints(kp_img[j], sigma[j], s_o, info.diameter)
-            pose = None if sel is None else solve_pnp(sel[0], sel[1], K)
+            pose = None if sel is None else solve_pnp(sel[0], sel[1], it["K"])
             if pose is not None and fit == "box":
-                boxed = refine_with_box(*pose, sel[0], sel[1], K, hull, it["bbox"].numpy(), image_size)
+                boxed = refine_with_box(*pose, sel[0], sel[1], it["K"], hull, it["bbox"], it["size"])
                 pose = pose if boxed is None else boxed
             scored[key] = None if pose is None else pose_score(
-                *pose, it["R"].numpy(), it["t"].numpy(), K, pts, hull, sym_R, sym_t, info.diameter, cfg.online.width)
+                *pose, it["R"], it["t"], it["K"], pts, hull, sym_R, sym_t, info.diameter, it["size"][0])
         return scored[key]
 
     for s_o in thresholds:
@@ -174,8 +192,63 @@ def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: D
         if progress:
             progress(f"obj {obj_id} calibration", len(rows), len(thresholds), {"best": max(r["score"] for r in rows)})
     best = max(rows, key=lambda r: (r["score"], r["sigma_o"]))
-    err = keypoint_error_px(torch.from_numpy(kp), torch.stack([it["keypoints"] for it in items]).double()).numpy()
-    rho = [spearman(sigma[:, a], err[:, a]) for a in range(3)]  # err: (n, 3) crop px
-    return {"sigma_o": best["sigma_o"], "n": len(items), "score": best["score"],
+    err = np.array([keypoint_errors(kp_img[j], it["R"], it["t"], it["K"], info.diameter, sym_R, sym_t)
+                    for j, it in enumerate(items)])  # (n, 3) image px
+    rho = [spearman(sigma[:, a], err[:, a]) for a in range(3)]
+    return {"sigma_o": best["sigma_o"], "source": source, "split": split, "n": len(items), "score": best["score"],
             "score_all_axes": rows[-1]["score"], "spearman": [None if r is None else r.rho for r in rho],
             "candidates": rows}
+
+
+def calibrate_run(run: str | Path, dataset: str | Path, split: str, obj_ids: list[int] | None = None,
+                  n: int | None = None, source: str = "dataset", fit: str = POSE_FIT,
+                  device: torch.device | str = "cpu", progress: ProgressCallback | None = None) -> dict[int, dict]:
+    """Calibrate sigma_o again for a trained run (``model calibrate``): each object's
+    ``model.pt`` gets the new ``sigma_o`` and ``calibration.json`` is replaced.
+
+    Args:
+        run: the run folder of ``model train``.
+        dataset: dataset folder.
+        split: the split (``dataset``: its GT instances; ``online``: its background images).
+        obj_ids: the objects; None for all of the run's.
+        n: the number of crops; None for the run's ``train.calibrate`` (256 when 0).
+        source: ``dataset`` or ``online``.
+        fit, device, progress: as :func:`calibrate`.
+
+    Returns:
+        ``{obj_id: calibration}`` (:func:`calibrate`'s dict).
+    """
+    import json
+
+    from evaluation.bop import write_json
+
+    from .config import ModelConfig
+    from .train import _finite, _save, load_checkpoint, object_dir
+
+    run = Path(run)
+    meta_path = run / "run.json"
+    if not meta_path.is_file():
+        raise FileNotFoundError(f"{meta_path}: not a training run folder (made by `model train --run`)")
+    meta = json.loads(meta_path.read_text())
+    cfg = ModelConfig.model_validate(meta["config"])
+    if source not in CALIBRATION_SOURCES:
+        raise ConfigError(f"--on: {source!r} is not one of {', '.join(CALIBRATION_SOURCES)}")
+    if source == "dataset" and cfg.data.source != "online" and split == meta.get("split"):
+        raise ConfigError(f"--split: {split!r} is the training split of {run} (data.source {cfg.data.source}): "
+                          "its crops are not held out; name another split")
+    ids = [int(k) for k in meta["objects"]] if obj_ids is None else obj_ids
+    count = n if n is not None else (cfg.train.calibrate or 256)
+    out = {}
+    for o in ids:
+        if str(o) not in meta["objects"]:
+            raise KeyError(f"{meta_path}: object {o} was not trained in this run")
+        path = object_dir(run, o) / "model.pt"
+        ck = load_checkpoint(path)
+        net = PrimA6D.from_config(ck["net"])
+        net.load_state_dict(ck["model"])
+        net.to(device)
+        cal = calibrate(net, dataset, split, o, cfg.data, count, cfg.train.seed, device, progress, fit, source)
+        _save({**ck, "sigma_o": cal["sigma_o"]}, path)
+        write_json(object_dir(run, o) / "calibration.json", _finite(cal))
+        out[o] = cal
+    return out

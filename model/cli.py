@@ -151,6 +151,54 @@ def predict(
                + f"; sigma_o {used}; networks {s['crops_per_s']:.1f} crops/s; wrote {out} and {uncertainty_path(out)}")
 
 
+@app.command("calibrate")
+def calibrate(
+    dataset: DatasetOpt = None,
+    run_dir: Annotated[Path | None, typer.Option("--run", help="Run folder of `model train` (required).",
+                                                 show_default=False)] = None,
+    split: Annotated[str, typer.Option("--split", help="dataset: the split whose GT instances are "
+                                       "calibrated on; online: the split of the background images.")] = "train_pbr",
+    on: Annotated[str, typer.Option("--on", help="dataset (GT instances of --split, cropped as predict "
+                                    "crops a GT detection) or online (held-out renders).")] = "dataset",
+    crops: Annotated[int | None, typer.Option("--crops", min=1, help="Crops (dataset: at most; default: the "
+                                              "run's train.calibrate, else 256).")] = None,
+    obj_ids: Annotated[list[str] | None, typer.Option("--obj-ids", metavar="IDS", help="Object ids: 10,5 or repeated "
+                                                      "(default: those of the run).")] = None,
+    fit: Annotated[str, typer.Option("--fit", help="The pose fit scored: box or pnp (as model predict).")] = POSE_FIT,
+    device: DeviceOpt = "auto",
+) -> None:
+    """Calibrate sigma_o again for a trained run, on another split or source: the threshold
+    with the best held-out (AR_mssd + AR_mspd) / 2, written into each model.pt (predict's
+    default) and RUN/obj_OBJID/calibration.json."""
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn
+
+    from .calibrate import calibrate_run
+    from .config import CALIBRATION_SOURCES
+    from .train import resolve_device
+
+    for opt, value in (("--dataset", dataset), ("--run", run_dir)):
+        if value is None:
+            raise OptionError(opt, "missing (a required option)")
+    if on not in CALIBRATION_SOURCES:
+        raise OptionError("--on", f"{on!r}: expected {' or '.join(CALIBRATION_SOURCES)}")
+    if fit not in POSE_FITS:
+        raise OptionError("--fit", f"{fit!r}: expected {' or '.join(POSE_FITS)}")
+    ids = parse_obj_ids(obj_ids)
+    with progress(TextColumn("[bold]{task.fields[name]}"), BarColumn(), MofNCompleteColumn(),
+                  name="calibration") as prog:
+        tasks: dict[str, int] = {}
+
+        def tick(name: str, done: int, total: int, m: dict[str, float]) -> None:
+            if name not in tasks:
+                tasks[name] = prog.add_task("", total=total, name=name)
+            prog.update(tasks[name], completed=done, total=total)
+
+        cals = calibrate_run(run_dir, dataset, split, ids, crops, on, fit, resolve_device(device), tick)
+    for o, c in cals.items():
+        typer.echo(f"obj {o}: sigma_o {c['sigma_o']:.4g} on {c['n']} {on} crops of {split} "
+                   f"(score {c['score']:.3f}, every axis {c['score_all_axes']:.3f})")
+
+
 def main() -> None:
     """Console entry point."""
     from .train import RunMismatchError

@@ -22,6 +22,8 @@ DETECTIONS = "segnet"
 #: and fills the detection's box: model/boxfit.py) or ``pnp`` (PnP alone, as the paper).
 POSE_FIT = "box"
 POSE_FITS = ("box", "pnp")
+#: Where sigma_o is calibrated (model/calibrate.py): online renders or a dataset split's GT instances.
+CALIBRATION_SOURCES = ("online", "dataset")
 
 __all__ = ["ConfigError", "DataConfig", "ModelConfig", "NetConfig", "OnlineConfig", "SegConfig", "SigmaFitConfig",
            "TrainConfig", "load_config"]
@@ -126,9 +128,13 @@ class TrainConfig(StrictConfig):
     sigma_on_forced: bool = True  # False: sigma does not learn from teacher-forced batches
     lr_schedule: Literal["constant", "cosine"] = "constant"  # cosine: lr -> 0 over all steps
     max_samples: int | None = Field(None, ge=1)  # cap on training crops per object (None = all)
-    # Held-out online renders on which sigma_o is calibrated after the last epoch and stored
-    # with the weights (model.calibrate; 0 = none: `model predict` then defaults to 0.4)
+    # Held-out crops on which sigma_o is calibrated after the last epoch and stored with the
+    # weights (model.calibrate; 0 = none: `model predict` then defaults to 0.4): online
+    # renders, or at most this many GT instances of calibrate_split (null = the training
+    # split, refused when data.source trains on that split's crops)
     calibrate: int = Field(0, ge=0)
+    calibrate_on: Literal["online", "dataset"] = "online"
+    calibrate_split: str | None = None
     sigma_fit: SigmaFitConfig = SigmaFitConfig()  # runs before the calibration
     seed: int = 0
 

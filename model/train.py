@@ -39,7 +39,7 @@ from prima6d_common.progress import ProgressCallback
 from prima6d_common.tmpfiles import clean_stale
 
 from . import losses as L
-from .config import ModelConfig
+from .config import ConfigError, ModelConfig
 from .data import CropDataset, SegDataset, load_augmenter, object_diameters
 from .nets import Discriminator, PrimA6D, SegNet, load_weights, normalize
 
@@ -110,6 +110,21 @@ def _finite(v: object) -> object:
     if isinstance(v, list):
         return [_finite(x) for x in v]
     return None if isinstance(v, float) and not np.isfinite(v) else v
+
+
+def calibration_split(cfg: ModelConfig, split: str) -> str:
+    """The split sigma_o is calibrated on: ``train.calibrate_split``, else the training split.
+
+    Raises:
+        ConfigError: ``calibrate_on: dataset`` on the split whose crops ``data.source``
+            (dataset or mix) trains on: those are not held out.
+    """
+    tc = cfg.train
+    cal = tc.calibrate_split or split
+    if tc.calibrate > 0 and tc.calibrate_on == "dataset" and cfg.data.source != "online" and cal == split:
+        raise ConfigError(f"train.calibrate_split: {cal!r} is the training split of data.source "
+                          f"{cfg.data.source} (its crops are not held out); name another split")
+    return cal
 
 
 def _write_log(path: Path, rows: list[dict[str, float]]) -> None:
@@ -354,7 +369,8 @@ def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: 
         if tc.calibrate > 0:
             from .calibrate import calibrate
 
-            cal = calibrate(_unwrap(net), dataset, split, obj_id, dc, tc.calibrate, tc.seed, device, progress)
+            cal = calibrate(_unwrap(net), dataset, calibration_split(cfg, split), obj_id, dc, tc.calibrate, tc.seed,
+                            device, progress, source=tc.calibrate_on)
             sigma_o = cal["sigma_o"]
             write_json(odir / "calibration.json", _finite(cal))
         _save({"model": _unwrap(net).state_dict(), "net": json.loads(nc.model_dump_json()), "obj_id": obj_id,
@@ -458,7 +474,11 @@ def train(dataset: str | Path, split: str, obj_ids: list[int], cfg: ModelConfig,
         clean_stale(run, recursive=True)  # temporaries of a killed earlier run
     dev = resolve_device(device, local)
     tc = cfg.train
-    if cfg.data.source != "dataset" or tc.sigma_fit.crops > 0 or tc.calibrate > 0:
+    if tc.calibrate > 0:  # a bad calibration split fails before training, not after it
+        from evaluation.bop import split_dir
+
+        split_dir(dataset, calibration_split(cfg, split))
+    if cfg.data.source != "dataset" or tc.sigma_fit.crops > 0 or (tc.calibrate > 0 and tc.calibrate_on == "online"):
         # the online renders' bad background source fails before run.json exists
         from .online import background_files
         background_files(cfg.data.online.backgrounds, dataset, split)

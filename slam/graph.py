@@ -22,12 +22,15 @@ Factors:
   (l the unit line of sight to the object's centre in the camera, R the measured
   rotation: the factor's translation error is in the measured object frame), sigma k st
   along l.
-- object, two-point: for the camera-frame points p_c = R c + t and p_a = R (c + s u a) + t
-  (c centre, a axis, u unit, s = +-1 the side) a ``BearingRangeFactor3D(C_t, O_kc|O_ka)``
-  each: bearing and range of the point with sigmas (sigma / r, sigma / r, k sigma),
-  which is position noise sigma across the line of sight and k sigma along it to first
-  order (sigma_c = sqrt(weight s) st, sigma_a = sqrt(weight s) sqrt(st^2 + (u sr)^2)). No
-  factor involves a rotation about the axis, so it stays free.
+- object, two-point: for the camera-frame centre p_c = R c + t (c centre) a
+  ``BearingRangeFactor3D(C_t, O_kc)``: bearing and range with sigmas (sigma / r, sigma / r,
+  k sigma), i.e. position noise sigma = sqrt(weight s) st across the line of sight and
+  k sigma along it to first order; and for the offset d = R (s u a) (a axis, u unit,
+  s = +-1 the side) a factor on (C_t, O_kc, O_ka) with error R_wc^T (O_ka - O_kc) - d,
+  isotropic sigma sqrt(weight s) u sr. The offset depends on the measured rotation only:
+  a depth error moves both points alike, so the axis is not down-weighted where it lies
+  along the line of sight (an object lying flat seen from above). No factor involves a
+  rotation about the axis, so it stays free.
 
 Robust kernels (Huber, Cauchy) wrap every object factor. Solvers: batch
 Levenberg-Marquardt, and iSAM2 with one update per frame followed by a few updates at
@@ -157,6 +160,29 @@ def _point_factor(ck: int, key: int, p: np.ndarray, sigma: float, range_sigma: f
     return gtsam.BearingRangeFactor3D(ck, key, gtsam.Unit3(p / r), r, _robust(model, cfg))
 
 
+def _axis_offset_factor(ck: int, pk: int, qk: int, d: np.ndarray, sigma: float, cfg: SlamConfig
+                        ) -> gtsam.NonlinearFactor:
+    """Factor on the offset O_ka - O_kc seen from camera C_t: error R_wc^T (q - p) - d.
+
+    The offset comes from the measured rotation alone (the translation error, large along
+    the line of sight, is common to both points and cancels), so its noise is isotropic:
+    ``sigma`` mm per component.
+    """
+    d = np.asarray(d, float)
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians: list[np.ndarray] | None) -> np.ndarray:
+        C = values.atPose3(this.keys()[0])
+        p, q = values.atPoint3(this.keys()[1]), values.atPoint3(this.keys()[2])
+        Hcp, Hp = np.zeros((3, 6), order="F"), np.zeros((3, 3), order="F")
+        Hcq, Hq = np.zeros((3, 6), order="F"), np.zeros((3, 3), order="F")
+        e = C.transformTo(q, Hcq, Hq) - C.transformTo(p, Hcp, Hp) - d
+        if jacobians is not None:
+            jacobians[0], jacobians[1], jacobians[2] = Hcq - Hcp, -Hp, Hq
+        return e
+
+    return gtsam.CustomFactor(_robust(gtsam.noiseModel.Isotropic.Sigma(3, sigma), cfg), [ck, pk, qk], error)
+
+
 def pose_covariance(R: np.ndarray, centre_cam: np.ndarray, sr: float, st: float, range_ratio: float) -> np.ndarray:
     """Covariance of an SE(3) object factor (see the module docstring).
 
@@ -188,9 +214,8 @@ def object_factors(obs: Observation, lm: Landmark, cfg: SlamConfig) -> list[gtsa
         return [gtsam.BetweenFactorPose3(ck, pose_key(lm.index), pose3(make_T(obs.R, obs.t)), _robust(model, cfg))]
     out = [_point_factor(ck, centre_key(lm.index), pc, st, k * st, cfg)]
     if f.kind == "axis":
-        pa = obs.R @ (f.centre + obs.sign * f.unit * f.axis) + obs.t
-        out.append(_point_factor(ck, axis_key(lm.index), pa, float(np.hypot(st, f.unit * sr)),
-                                 float(np.hypot(k * st, f.unit * sr)), cfg))
+        d = obs.R @ (obs.sign * f.unit * f.axis)
+        out.append(_axis_offset_factor(ck, centre_key(lm.index), axis_key(lm.index), d, f.unit * sr, cfg))
     return out
 
 

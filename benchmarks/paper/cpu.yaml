@@ -2,7 +2,8 @@
 # configs/demo/default.yaml, so `--out out/demo` reuses a finished `make demo` and adds only the
 # analyses. Objects 10 l_bracket (asymmetric) and 5 hex_nut (6-fold symmetric), the CPU recipe
 # (configs/model/cpu.yaml, 10 epochs per object), 2 scans x 12 frames; sigma_o calibrated on
-# held-out renders (the demo also runs every axis; run.py adds the paper's 0.4 and the median).
+# the path-traced training images (the demo also runs every axis; run.py adds the paper's
+# 0.4 and the median).
 # Format: configs/demo/*.yaml.
 objects: [10, 5]
 train: {datagen: configs/datagen/demo-train.yaml, scenes: 8, seed: 0}

@@ -4,7 +4,8 @@
 # cross-entropy instead of L_R, the keypoint net trained on GT primitives half the time and
 # cut from the primitive net's gradient, a cosine learning rate, a sigma head that reads the
 # predicted primitives (SigmaNet), fit again on the frozen network after the last epoch, and
-# sigma_o calibrated on held-out renders after that. ~0.5 s per step of 32 crops on 2 cores.
+# sigma_o calibrated after that on the training split's path-traced images (held out: the
+# online crops use them only as backgrounds). ~0.5 s per step of 32 crops on 2 cores.
 data:
   crop_size: 64
   box_scale: 1.2
@@ -16,5 +17,6 @@ data:
 net: {width: 16, code_dim: 64, skips: true, detach_primitives: true, sigma_input: primitives}
 train: {epochs: 70, batch_size: 32, lr: 2.0e-3, lr_schedule: cosine, rec_loss: bce, rec_fg_weight: 10,
         lambda_rec: 100, lambda_adv: 0.0, lambda_kp: 0.1, kp_beta: 1.0, teacher_forcing: 0.5,
-        sigma_on_forced: false, sigma_fit: {crops: 3072, epochs: 30}, calibrate: 256}
+        sigma_on_forced: false, sigma_fit: {crops: 3072, epochs: 30}, calibrate: 256,
+        calibrate_on: dataset}
 seg: {epochs: 8, batch_size: 8, lr: 1.0e-3, width: 320, height: 256, net_width: 16, min_area: 20}
