@@ -53,6 +53,18 @@ def pose_score(R: np.ndarray, t: np.ndarray, R_g: np.ndarray, t_g: np.ndarray, K
     return float(np.mean(e_ssd < MSSD_THS * diameter)), float(np.mean(e_spd < MSPD_THS))
 
 
+def check_held_out(field: str, split: str, train_split: str, data_source: str, source: str) -> None:
+    """Refuse to calibrate on the crops a network trained on.
+
+    Raises:
+        ConfigError: ``source`` dataset on ``train_split`` while ``data_source`` (dataset
+            or mix) trains on that split's crops; the message starts with ``field``.
+    """
+    if source == "dataset" and data_source != "online" and split == train_split:
+        raise ConfigError(f"{field}: {split!r} is the training split of data.source {data_source} (its crops "
+                          "are not held out); name another split")
+
+
 def online_crops(dataset: str | Path, split: str, obj_id: int, cfg: DataConfig, n: int, seed: int = 0,
                  progress: ProgressCallback | None = None) -> list[dict]:
     """``n`` held-out renders of the online source (seed ``HELD_OUT_SEED + seed``).
@@ -233,9 +245,7 @@ def calibrate_run(run: str | Path, dataset: str | Path, split: str, obj_ids: lis
     cfg = ModelConfig.model_validate(meta["config"])
     if source not in CALIBRATION_SOURCES:
         raise ConfigError(f"--on: {source!r} is not one of {', '.join(CALIBRATION_SOURCES)}")
-    if source == "dataset" and cfg.data.source != "online" and split == meta.get("split"):
-        raise ConfigError(f"--split: {split!r} is the training split of {run} (data.source {cfg.data.source}): "
-                          "its crops are not held out; name another split")
+    check_held_out("--split", split, meta.get("split"), cfg.data.source, source)
     ids = [int(k) for k in meta["objects"]] if obj_ids is None else obj_ids
     count = n if n is not None else (cfg.train.calibrate or 256)
     out = {}

@@ -39,7 +39,7 @@ from prima6d_common.progress import ProgressCallback
 from prima6d_common.tmpfiles import clean_stale
 
 from . import losses as L
-from .config import ConfigError, ModelConfig
+from .config import ModelConfig
 from .data import CropDataset, SegDataset, load_augmenter, object_diameters
 from .nets import Discriminator, PrimA6D, SegNet, load_weights, normalize
 
@@ -119,11 +119,12 @@ def calibration_split(cfg: ModelConfig, split: str) -> str:
         ConfigError: ``calibrate_on: dataset`` on the split whose crops ``data.source``
             (dataset or mix) trains on: those are not held out.
     """
+    from .calibrate import check_held_out
+
     tc = cfg.train
     cal = tc.calibrate_split or split
-    if tc.calibrate > 0 and tc.calibrate_on == "dataset" and cfg.data.source != "online" and cal == split:
-        raise ConfigError(f"train.calibrate_split: {cal!r} is the training split of data.source "
-                          f"{cfg.data.source} (its crops are not held out); name another split")
+    if tc.calibrate > 0:
+        check_held_out("train.calibrate_split", cal, split, cfg.data.source, tc.calibrate_on)
     return cal
 
 

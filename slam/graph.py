@@ -25,12 +25,15 @@ Factors:
 - object, two-point: for the camera-frame centre p_c = R c + t (c centre) a
   ``BearingRangeFactor3D(C_t, O_kc)``: bearing and range with sigmas (sigma / r, sigma / r,
   k sigma), i.e. position noise sigma = sqrt(weight s) st across the line of sight and
-  k sigma along it to first order; and for the offset d = R (s u a) (a axis, u unit,
-  s = +-1 the side) a factor on (C_t, O_kc, O_ka) with error R_wc^T (O_ka - O_kc) - d,
-  isotropic sigma sqrt(weight s) u sr. The offset depends on the measured rotation only:
-  a depth error moves both points alike, so the axis is not down-weighted where it lies
-  along the line of sight (an object lying flat seen from above). No factor involves a
-  rotation about the axis, so it stays free.
+  k sigma along it to first order; and for the offset d = R_wc R (s u a) (a axis, u unit,
+  s = +-1 the side, R_wc the frame's measured camera rotation) a
+  ``BetweenFactorPoint3(O_kc, O_ka, d)`` with isotropic sigma sqrt(weight s) u sr. The
+  offset depends on the measured rotation only: a depth error moves both points alike,
+  so the axis is not down-weighted where it lies along the line of sight (an object
+  lying flat seen from above). The camera's rotation error (FK: 0.01-0.1 deg) is left out
+  of this factor against sr (3 deg at s = 1); with C_t in it, iSAM2 found the system
+  indeterminate for far-off poses of an untrained network (tens of km away). No factor
+  involves a rotation about the axis, so it stays free.
 
 Robust kernels (Huber, Cauchy) wrap every object factor. Solvers: batch
 Levenberg-Marquardt, and iSAM2 with one update per frame followed by a few updates at
@@ -160,29 +163,6 @@ def _point_factor(ck: int, key: int, p: np.ndarray, sigma: float, range_sigma: f
     return gtsam.BearingRangeFactor3D(ck, key, gtsam.Unit3(p / r), r, _robust(model, cfg))
 
 
-def _axis_offset_factor(ck: int, pk: int, qk: int, d: np.ndarray, sigma: float, cfg: SlamConfig
-                        ) -> gtsam.NonlinearFactor:
-    """Factor on the offset O_ka - O_kc seen from camera C_t: error R_wc^T (q - p) - d.
-
-    The offset comes from the measured rotation alone (the translation error, large along
-    the line of sight, is common to both points and cancels), so its noise is isotropic:
-    ``sigma`` mm per component.
-    """
-    d = np.asarray(d, float)
-
-    def error(this: gtsam.CustomFactor, values: gtsam.Values, jacobians: list[np.ndarray] | None) -> np.ndarray:
-        C = values.atPose3(this.keys()[0])
-        p, q = values.atPoint3(this.keys()[1]), values.atPoint3(this.keys()[2])
-        Hcp, Hp = np.zeros((3, 6), order="F"), np.zeros((3, 3), order="F")
-        Hcq, Hq = np.zeros((3, 6), order="F"), np.zeros((3, 3), order="F")
-        e = C.transformTo(q, Hcq, Hq) - C.transformTo(p, Hcp, Hp) - d
-        if jacobians is not None:
-            jacobians[0], jacobians[1], jacobians[2] = Hcq - Hcp, -Hp, Hq
-        return e
-
-    return gtsam.CustomFactor(_robust(gtsam.noiseModel.Isotropic.Sigma(3, sigma), cfg), [ck, pk, qk], error)
-
-
 def pose_covariance(R: np.ndarray, centre_cam: np.ndarray, sr: float, st: float, range_ratio: float) -> np.ndarray:
     """Covariance of an SE(3) object factor (see the module docstring).
 
@@ -201,8 +181,10 @@ def pose_covariance(R: np.ndarray, centre_cam: np.ndarray, sr: float, st: float,
     return cov
 
 
-def object_factors(obs: Observation, lm: Landmark, cfg: SlamConfig) -> list[gtsam.NonlinearFactor]:
-    """The factors of one observation (see the module docstring)."""
+def object_factors(obs: Observation, lm: Landmark, cfg: SlamConfig, R_wc: np.ndarray
+                   ) -> list[gtsam.NonlinearFactor]:
+    """The factors of one observation (see the module docstring); ``R_wc`` (3, 3) the
+    measured camera-to-world rotation of its frame."""
     ck = camera_key(obs.frame)
     sr, st = object_sigmas(cfg, obs.sigma_norm)
     k = obs.range_ratio
@@ -214,8 +196,9 @@ def object_factors(obs: Observation, lm: Landmark, cfg: SlamConfig) -> list[gtsa
         return [gtsam.BetweenFactorPose3(ck, pose_key(lm.index), pose3(make_T(obs.R, obs.t)), _robust(model, cfg))]
     out = [_point_factor(ck, centre_key(lm.index), pc, st, k * st, cfg)]
     if f.kind == "axis":
-        d = obs.R @ (obs.sign * f.unit * f.axis)
-        out.append(_axis_offset_factor(ck, centre_key(lm.index), axis_key(lm.index), d, f.unit * sr, cfg))
+        d = R_wc @ obs.R @ (obs.sign * f.unit * f.axis)  # the measured offset, world frame
+        out.append(gtsam.BetweenFactorPoint3(centre_key(lm.index), axis_key(lm.index), d,
+                                             _robust(gtsam.noiseModel.Isotropic.Sigma(3, f.unit * sr), cfg)))
     return out
 
 
@@ -259,7 +242,7 @@ def frame_graph(frame: int, T_wc: np.ndarray, cov: np.ndarray, observations: lis
                                        gtsam.noiseModel.Isotropic.Sigma(6, cfg.solver.chain_sigma)))
     for o in observations:
         lm = landmarks[o.landmark]
-        for fac in object_factors(o, lm, cfg):
+        for fac in object_factors(o, lm, cfg, T_wc[:3, :3]):
             g.add(fac)
         if o.new:
             landmark_initial(o, lm, T_wc, v)

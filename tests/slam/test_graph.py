@@ -158,49 +158,9 @@ def test_symmetric_axis_recovered_and_rotation_about_it_left_free():
     assert min(_angle_deg(lm.R, Rm) for Rm in measured) < 1e-6
 
 
-def test_the_axis_offset_factor_jacobians_match_finite_differences():
-    """The two-point form's offset factor, error R_wc^T (q - p) - d: its analytic Jacobians
-    (whitened, from gtsam's linearization) equal central differences of the whitened error
-    along each tangent direction (Pose3 retract, Point3 +)."""
-    import gtsam
-
-    cfg = load_config(None, **{"robust.kernel": "none"})
-    rng = np.random.default_rng(3)
-    C = gtsam.Pose3(gtsam.Rot3(Rotation.random(random_state=4).as_matrix()), rng.normal(size=3) * 100)
-    p, q = rng.normal(size=3) * 50 + 500, rng.normal(size=3) * 50 + 500
-    ck, pk, qk = G.camera_key(0), G.centre_key(0), G.axis_key(0)
-    fac = G._axis_offset_factor(ck, pk, qk, rng.normal(size=3) * 20, 2.0, cfg)
-    values = gtsam.Values()
-    values.insert(ck, C)
-    values.insert(pk, p)
-    values.insert(qk, q)
-    A = fac.linearize(values).jacobian()[0]  # (3, 12): [C (6) | p (3) | q (3)], whitened
-    eps = 1e-6
-
-    def whitened(vals: gtsam.Values) -> np.ndarray:
-        return fac.whitenedError(vals)
-
-    num = np.zeros((3, 12))
-    for j in range(12):
-        plus, minus = gtsam.Values(values), gtsam.Values(values)
-        if j < 6:
-            dx = np.zeros(6)
-            dx[j] = eps
-            plus.update(ck, C.retract(dx))
-            minus.update(ck, C.retract(-dx))
-        else:
-            key, base, i = (pk, p, j - 6) if j < 9 else (qk, q, j - 9)
-            dx = np.zeros(3)
-            dx[i] = eps
-            plus.update(key, base + dx)
-            minus.update(key, base - dx)
-        num[:, j] = (whitened(plus) - whitened(minus)) / (2 * eps)
-    np.testing.assert_allclose(A, num, atol=1e-6)
-
-
 def test_a_depth_error_does_not_tilt_the_axis():
     """The two-point form's axis point is tied to the centre by the measured offset
-    R (u a), whose noise is isotropic: every view reports the exact rotation of an object
+    R_wc R (u a), whose noise is isotropic: every view reports the exact rotation of an object
     lying flat (axis up, close to the cameras' lines of sight) but its own error of up to
     +-60 mm along its line of sight. By construction the offsets agree exactly, so the
     fused axis is the true one and only the centre absorbs the depth errors (least squares
