@@ -1,3 +1,48 @@
+"""The validity threshold sigma_o of Algorithm 1, calibrated on held-out crops and stored
+with the weights.
+
+Why: sigma = exp(xi) is the network's estimate of the mean squared keypoint error per
+coordinate in crop px (``train.kp_scale`` 1, the authors' convention), so the paper's
+sigma_o = 0.4 presumes a network whose good axes err by ~0.6 px. A network trained for
+an hour on a CPU errs by a few px on its good axes, and at 0.4 no axis would be valid; the
+paper's *rule* (use an axis when its sigma says it is reliable) still holds on the
+network's own scale. The threshold is therefore chosen where it matters, on poses:
+
+1. ``n`` held-out crops (``train.calibrate_on``): ``online``, renders of the online source
+   (:class:`model.online.OnlineCrops` with a seed training never uses, the training
+   augmentation included); or ``dataset``, the GT instances of a dataset split
+   (``train.calibrate_split``, default the training split), cropped as ``model predict``
+   crops a GT detection (no jitter, no augmentation), at most ``n`` of them;
+2. the network's keypoints and sigmas; keypoints mapped to the image;
+3. for each candidate (the 5 %, 10 %, ..., 100 % quantiles of all per-axis sigmas, and
+   infinity = every axis): Algorithm 1 + PnP + the box fit (``model predict``'s default)
+   per crop, scored as BOP19 scores an image with one instance: the fraction of the MSSD
+   thresholds (0.05..0.50 d) and of the MSPD thresholds (5..50 px x 640 / width) the pose
+   passes, averaged (a crop without pose scores 0); the score of a candidate is the mean
+   over the crops, the held-out (AR_mssd + AR_mspd) / 2;
+4. sigma_o = the candidate with the highest score (ties: the larger one).
+
+It also reports, per axis, Spearman's rho of sigma against the keypoint error on the same
+crops (image px, the least over the object's symmetries, as ``evaluate calibration``).
+
+Why ``dataset`` where the training crops are online renders: the path-traced training
+images are then never a training crop (only background patches), and they are the test
+domain of the rendered scans. Sigma levels differ between pyrender and path-traced crops
+(the hex nut's median sigmas are 2-4x higher on the latter), so a threshold chosen on
+pyrender renders drops most path-traced estimates (docs/model.md, "sigma_o"). With
+``data.source`` dataset or mix the training split's crops are training data: name another
+split.
+
+Why that score: it is what the benchmarks report (AR without VSD, which needs depth), and
+it grades every pose, where a single cut such as ADD(-S) < 0.1 d counts none of a
+CPU-trained network's hex-nut poses (0 of 256) and cannot rank thresholds.
+
+``model train`` runs this after the last epoch (``train.calibrate`` crops, 0 = off) and
+writes the result into ``model.pt`` (``sigma_o``) and ``RUN/obj_OBJID/calibration.json``;
+``model calibrate`` redoes it for a trained run (another split or source); ``model
+predict`` uses it when ``--sigma-o`` is not given.
+"""
+
 from __future__ import annotations
 
 import itertools
