@@ -134,6 +134,23 @@ def online_crops(dataset: str | Path, split: str, obj_id: int, cfg: DataConfig, 
     return items
 
 
+def calibration_instances(dataset: str | Path, split: str, obj_id: int, cfg: DataConfig) -> list:
+    """The object's GT instances of a split with ``visib_fract >= cfg.min_visib_fract``
+    (:func:`model.data.index_instances`).
+
+    Raises:
+        FormatError: there is none.
+    """
+    from .data import index_instances
+
+    inst = index_instances(dataset, split, [obj_id], cfg.min_visib_fract, cfg.min_px)
+    if not inst:
+        raise bop.FormatError(bop.split_dir(dataset, split), None,
+                              f"no instance of object {obj_id} with visib_fract >= {cfg.min_visib_fract} "
+                              "to calibrate sigma_o on")
+    return inst
+
+
 def dataset_crops(dataset: str | Path, split: str, obj_id: int, cfg: DataConfig, n: int, seed: int = 0,
                   progress: ProgressCallback | None = None) -> list[dict]:
     """The object's GT instances in a split (visible fraction >= ``cfg.min_visib_fract``),
@@ -144,13 +161,7 @@ def dataset_crops(dataset: str | Path, split: str, obj_id: int, cfg: DataConfig,
     Raises:
         FormatError: the split has no such instance.
     """
-    from .data import index_instances
-
-    inst = index_instances(dataset, split, [obj_id], cfg.min_visib_fract, cfg.min_px)
-    if not inst:
-        raise bop.FormatError(bop.split_dir(dataset, split), None,
-                              f"no instance of object {obj_id} with visib_fract >= {cfg.min_visib_fract} "
-                              "to calibrate sigma_o on")
+    inst = calibration_instances(dataset, split, obj_id, cfg)
     if len(inst) > n:
         keep = np.random.default_rng(HELD_OUT_SEED + seed).choice(len(inst), n, replace=False)
         inst = [inst[i] for i in sorted(keep)]
@@ -275,35 +286,23 @@ def calibrate_run(run: str | Path, dataset: str | Path, split: str, obj_ids: lis
     Returns:
         ``{obj_id: calibration}`` (:func:`calibrate`'s dict).
     """
-    import json
-
     from evaluation.bop import write_json
 
     from .config import ModelConfig
+    from .predict import net_from_checkpoint, read_run
     from .train import _finite, _save, load_checkpoint, object_dir
 
-    run = Path(run)
-    meta_path = run / "run.json"
-    if not meta_path.is_file():
-        raise FileNotFoundError(f"{meta_path}: not a training run folder (made by `model train --run`)")
-    meta = json.loads(meta_path.read_text())
+    meta, ids = read_run(run, obj_ids)
     cfg = ModelConfig.model_validate(meta["config"])
-    if source not in CALIBRATION_SOURCES:
-        raise ConfigError(f"--on: {source!r} is not one of {', '.join(CALIBRATION_SOURCES)}")
     check_held_out("--split", split, meta.get("split"), cfg.data.source, source)
-    ids = [int(k) for k in meta["objects"]] if obj_ids is None else obj_ids
     count = n if n is not None else (cfg.train.calibrate or 256)
     out = {}
     for o in ids:
-        if str(o) not in meta["objects"]:
-            raise KeyError(f"{meta_path}: object {o} was not trained in this run")
-        path = object_dir(run, o) / "model.pt"
+        path = object_dir(Path(run), o) / "model.pt"
         ck = load_checkpoint(path)
-        net = PrimA6D.from_config(ck["net"])
-        net.load_state_dict(ck["model"])
-        net.to(device)
-        cal = calibrate(net, dataset, split, o, cfg.data, count, cfg.train.seed, device, progress, fit, source)
+        cal = calibrate(net_from_checkpoint(ck, device), dataset, split, o, cfg.data, count, cfg.train.seed, device,
+                        progress, fit, source)
         _save({**ck, "sigma_o": cal["sigma_o"]}, path)
-        write_json(object_dir(run, o) / "calibration.json", _finite(cal))
+        write_json(object_dir(Path(run), o) / "calibration.json", _finite(cal))
         out[o] = cal
     return out

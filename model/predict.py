@@ -106,6 +106,38 @@ class Prediction:
     sigma: np.ndarray
 
 
+def read_run(run: str | Path, obj_ids: list[int] | None = None) -> tuple[dict, list[int]]:
+    """A run folder's ``run.json`` and the objects asked for.
+
+    Args:
+        run: the run folder of ``model train``.
+        obj_ids: the objects; None for all of the run's.
+
+    Returns:
+        (the run's metadata, the object ids).
+
+    Raises:
+        FileNotFoundError: not a run folder. KeyError: an object the run did not train.
+    """
+    meta_path = Path(run) / "run.json"
+    if not meta_path.is_file():
+        raise FileNotFoundError(f"{meta_path}: not a training run folder (made by `model train --run`)")
+    meta = json.loads(meta_path.read_text())
+    ids = [int(k) for k in meta["objects"]] if obj_ids is None else obj_ids
+    for o in ids:
+        if str(o) not in meta["objects"]:
+            raise KeyError(f"{meta_path}: object {o} was not trained in this run")
+    return meta, ids
+
+
+def net_from_checkpoint(ck: dict, device: torch.device | str = "cpu") -> PrimA6D:
+    """The pose network of a ``model.pt`` checkpoint (:func:`model.train.load_checkpoint`),
+    in eval mode on ``device``."""
+    net = PrimA6D.from_config(ck["net"])
+    net.load_state_dict(ck["model"])
+    return net.eval().to(device)
+
+
 def load_pose_nets(run: str | Path, obj_ids: list[int] | None = None, device: torch.device | str = "cpu"
                    ) -> dict[int, PoseNet]:
     """The trained pose networks of a run folder.
@@ -118,21 +150,11 @@ def load_pose_nets(run: str | Path, obj_ids: list[int] | None = None, device: to
     Returns:
         ``{obj_id: PoseNet}``.
     """
-    run = Path(run)
-    meta_path = run / "run.json"
-    if not meta_path.is_file():
-        raise FileNotFoundError(f"{meta_path}: not a training run folder (made by `model train --run`)")
-    meta = json.loads(meta_path.read_text())
-    ids = [int(k) for k in meta["objects"]] if obj_ids is None else obj_ids
+    _, ids = read_run(run, obj_ids)
     nets = {}
     for o in ids:
-        if str(o) not in meta["objects"]:
-            raise KeyError(f"{meta_path}: object {o} was not trained in this run")
         ck = load_checkpoint(object_dir(run, o) / "model.pt")
-        nc = ck["net"]
-        net = PrimA6D.from_config(nc)
-        net.load_state_dict(ck["model"])
-        net.eval().to(device)
+        net = net_from_checkpoint(ck, device)
         nets[o] = PoseNet(net, o, float(ck["diameter"]), int(ck["crop_size"]), float(ck["box_scale"]),
                           sigma_o=ck.get("sigma_o"))
     return nets

@@ -478,7 +478,13 @@ def train(dataset: str | Path, split: str, obj_ids: list[int], cfg: ModelConfig,
     if tc.calibrate > 0:  # a bad calibration split fails before training, not after it
         from evaluation.bop import split_dir
 
-        split_dir(dataset, calibration_split(cfg, split))
+        cal_split = calibration_split(cfg, split)
+        split_dir(dataset, cal_split)
+        if tc.calibrate_on == "dataset":
+            from .calibrate import calibration_instances
+
+            for o in obj_ids:
+                calibration_instances(dataset, cal_split, o, cfg.data)
     if cfg.data.source != "dataset" or tc.sigma_fit.crops > 0 or (tc.calibrate > 0 and tc.calibrate_on == "online"):
         # the online renders' bad background source fails before run.json exists
         from .online import background_files

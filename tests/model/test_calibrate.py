@@ -93,6 +93,17 @@ def test_dataset_calibration_on_exact_keypoints_recovers_every_pose(crop_set):
     assert few["n"] == 3
 
 
+def test_a_calibration_split_without_the_object_fails_before_training(crop_set, tmp_path):
+    from evaluation.bop import FormatError
+    from model.train import train
+
+    cfg = load_config(TINY, **{"data.source": "online", "data.online.backgrounds": ["textures"], "data.min_px": 10**9,
+                               "train.calibrate": 8, "train.calibrate_on": "dataset", "seg.enabled": False})
+    with pytest.raises(FormatError, match="no instance of object 10"):
+        train(crop_set, "train_pbr", [10], cfg, tmp_path / "run", device="cpu")
+    assert not (tmp_path / "run" / "run.json").exists()
+
+
 def test_calibrating_on_the_crops_a_dataset_source_trains_on_is_refused():
     cfg = load_config(TINY, **{"train.calibrate": 8, "train.calibrate_on": "dataset"})
     with pytest.raises(ConfigError, match="train.calibrate_split: 'train_pbr' is the training split"):
