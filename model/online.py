@@ -44,13 +44,13 @@ from torch.utils.data import IterableDataset, get_worker_info  # noqa: E402
 
 from datagen.augment import IMAGE_SUFFIXES  # noqa: E402
 from datagen.labels import PRIMITIVE_ID, Labeler, box_mesh  # noqa: E402
-from datagen.sampler import rot_z, stable_poses  # noqa: E402
+from datagen.sampler import stable_poses  # noqa: E402
 from datagen.textures import texture  # noqa: E402
 from evaluation import bop  # noqa: E402
 from evaluation.errors import hull_points, project, transform  # noqa: E402
 from evaluation.geometry import primitive as P  # noqa: E402
 from evaluation.geometry.symmetry import canonical_rotations, symmetry_transforms  # noqa: E402
-from evaluation.geometry.transforms import look_at  # noqa: E402
+from evaluation.geometry.transforms import axis_angle_to_matrix  # noqa: E402
 from prima6d_common.errors import UserError  # noqa: E402
 
 from .config import DataConfig, OnlineConfig  # noqa: E402
@@ -64,6 +64,7 @@ __all__ = ["OnlineCrops", "Sheet", "SheetRenderer", "background_files", "random_
 #: its size on every side, so that a crop rarely shows a neighbour).
 TRIES, MARGIN = 48, 0.15
 NEAR, FAR = 10.0, 10000.0  # mm: the clipping planes of the render
+Z = np.array([0.0, 0.0, 1.0])
 
 
 class OnlineConfigError(UserError, ValueError):
@@ -102,15 +103,15 @@ def stable_rotations(rng: np.random.Generator, n: int, rests: np.ndarray, probs:
     Returns:
         (n, 3, 3) rotations.
     """
-    out = np.empty((n, 3, 3))
-    for i in range(n):
-        rest = rests[rng.choice(len(rests), p=probs)][:3, :3]
-        yaw = rot_z(rng.uniform(0, 2 * np.pi))
-        el = np.deg2rad(rng.uniform(*elevation))
-        eye = np.array([0.0, -np.cos(el), np.sin(el)])
-        look = look_at(eye, np.zeros(3))[:3, :3].T  # world (z up) -> camera
-        out[i] = rot_z(rng.uniform(-np.pi / 6, np.pi / 6)) @ look @ yaw @ rest
-    return out
+    rest = rests[rng.choice(len(rests), size=n, p=probs)][:, :3, :3]
+    yaw = axis_angle_to_matrix(Z, rng.uniform(0, 2 * np.pi, n))
+    el = np.deg2rad(rng.uniform(*elevation, n))
+    roll = axis_angle_to_matrix(Z, rng.uniform(-np.pi / 6, np.pi / 6, n))
+    # world (z up) -> camera of an OpenCV camera at (0, -cos el, sin el) looking at the
+    # origin with z up in the image (evaluation.geometry.transforms.look_at, in closed form)
+    s, c, o, i = np.sin(el), np.cos(el), np.zeros(n), np.ones(n)
+    look = np.stack([np.stack([i, o, o], -1), np.stack([o, -s, -c], -1), np.stack([o, c, -s], -1)], 1)
+    return roll @ look @ yaw @ rest
 
 
 @dataclass

@@ -23,6 +23,7 @@ from model.online import (
     SheetRenderer,
     random_rotations,
     sheet_poses,
+    stable_rotations,
 )
 from tests.cli import run
 
@@ -55,6 +56,28 @@ def test_random_rotations_are_rotations_with_the_haar_mean():
     assert np.abs(R.mean(0)).max() < 4 / np.sqrt(3 * len(R))
     # and the rotation angle has density (1 - cos w) / pi: E[cos w] = -1/2, i.e. E[trace] = 0
     assert abs(np.trace(R, axis1=1, axis2=2).mean()) < 0.05
+
+
+def test_stable_rotations_see_the_table_from_the_elevation_range_with_a_small_roll():
+    # one resting pose Q (model -> table frame, z up): the table normal in the model frame
+    # is Q^T e_z, in the camera frame n = R Q^T e_z. A camera at elevation el over the
+    # table sees it at n_z = -sin(el) (z is the line of sight), and an in-plane roll phi
+    # turns the normal's image direction away from "up" (-y) by phi: atan2(n_x, -n_y).
+    Q = random_rotations(np.random.default_rng(1), 1)[0]
+    rests = np.tile(np.eye(4), (1, 1, 1))
+    rests[0, :3, :3] = Q
+    R = stable_rotations(np.random.default_rng(2), 4000, rests, np.array([1.0]), (30.0, 85.0))
+    assert np.allclose(R @ R.transpose(0, 2, 1), np.eye(3), atol=1e-12)
+    assert np.allclose(np.linalg.det(R), 1.0)
+    n = R @ (Q.T @ np.array([0.0, 0.0, 1.0]))
+    el = np.rad2deg(np.arcsin(np.clip(-n[:, 2], -1, 1)))
+    assert el.min() >= 30.0 - 1e-9 and el.max() <= 85.0 + 1e-9
+    assert el.min() < 31.0 and el.max() > 84.0  # and spans it
+    roll = np.rad2deg(np.arctan2(n[:, 0], -n[:, 1]))
+    assert np.abs(roll).max() <= 30.0 + 1e-9 and np.abs(roll).max() > 29.0
+    # the azimuth is uniform: the model's table-plane axis Q^T e_x, seen in the table
+    # frame after the yaw, has every direction; in the camera it averages to ~0 over n
+    assert np.abs((R @ (Q.T @ np.array([1.0, 0.0, 0.0])))[:, 0].mean()) < 0.05
 
 
 def test_sheet_poses_keep_footprints_apart_inside_the_image_and_at_the_distances():
