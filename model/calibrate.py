@@ -298,11 +298,11 @@ def calibrate_run(run: str | Path, dataset: str | Path, split: str, obj_ids: lis
     count = n if n is not None else (cfg.train.calibrate or 256)
     out = {}
     for o in ids:
-        path = object_dir(Path(run), o) / "model.pt"
-        ck = load_checkpoint(path)
+        odir = object_dir(run, o)
+        ck = load_checkpoint(odir / "model.pt")
         cal = calibrate(net_from_checkpoint(ck, device), dataset, split, o, cfg.data, count, cfg.train.seed, device,
                         progress, fit, source)
-        _save({**ck, "sigma_o": cal["sigma_o"]}, path)
-        write_json(object_dir(Path(run), o) / "calibration.json", _finite(cal))
+        _save({**ck, "sigma_o": cal["sigma_o"]}, odir / "model.pt")
+        write_json(odir / "calibration.json", _finite(cal))
         out[o] = cal
     return out

@@ -64,7 +64,7 @@ def test_stable_rotations_see_the_table_from_the_elevation_range_with_a_small_ro
     # table sees it at n_z = -sin(el) (z is the line of sight), and an in-plane roll phi
     # turns the normal's image direction away from "up" (-y) by phi: atan2(n_x, -n_y).
     Q = random_rotations(np.random.default_rng(1), 1)[0]
-    rests = np.tile(np.eye(4), (1, 1, 1))
+    rests = np.eye(4)[None].copy()
     rests[0, :3, :3] = Q
     R = stable_rotations(np.random.default_rng(2), 4000, rests, np.array([1.0]), (30.0, 85.0))
     assert np.allclose(R @ R.transpose(0, 2, 1), np.eye(3), atol=1e-12)
