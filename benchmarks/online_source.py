@@ -100,7 +100,7 @@ def main() -> None:
     rows = []
     print(f"config {a.config.name}: batch {cfg.train.batch_size}, width {cfg.net.width}, "
           f"camera {cfg.data.online.width}x{cfg.data.online.height} fx {cfg.data.online.fx}, "
-          f"distance {list(cfg.data.online.distance)} mm; {os.cpu_count()} CPUs")
+          f"distance {list(cfg.data.online.distance)} mm, supersample {cfg.data.online.supersample}; {os.cpu_count()} CPUs")
     print(f"{'object':>6} {'source crops/s':>15} {'training crops/s':>17} {'ratio':>6}")
     for o in (int(v) for v in a.obj_ids.split(",")):
         src = source_rate(o, cfg, a.repeats)

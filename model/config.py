@@ -48,6 +48,9 @@ class OnlineConfig(StrictConfig):
     # symmetry class that faces the camera (evaluation.geometry.symmetry.canonical_rotations),
     # so primitive and keypoint targets follow from the crop; "raw" keeps the sampled rotation.
     symmetry: Literal["canonical", "raw"] = "canonical"
+    # Antialiasing: the sheet is drawn at this factor of width and height (one sample per
+    # pixel) and box-filtered down; 1 = none. (Four samples per pixel at 2, as 4x MSAA.)
+    supersample: int = Field(2, ge=1, le=4)
     lights: tuple[int, int] = (1, 3)  # directional lights per render
     intensity: Range = (1.0, 5.0)  # W/m^2 per light (pyrender)
     ambient: Range = (0.05, 0.4)  # ambient light, linear RGB

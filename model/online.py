@@ -9,10 +9,11 @@ Route, one *sheet* per render call:
   SO(3), or a stable resting pose seen from a random elevation and azimuth) and depth
   (``data.online.distance``), placed by dart throwing so that no two instances' image
   footprints (object and primitive, projected, plus a margin) overlap.
-- pyrender (EGL, or OSMesa with ``PYOPENGL_PLATFORM=osmesa``) renders the RGBA of the
+- pyrender (headless on EGL; Mesa's llvmpipe without a GPU) renders the RGBA of the
   sheet: metallic-roughness materials drawn from ``data.online.materials`` (as ``datagen
   render``'s parts), 1-3 directional lights of random direction and intensity, ambient
-  light, 4x multisampling, transparent background.
+  light, transparent background, antialiased by supersampling (``data.online.supersample``:
+  drawn at s x the resolution, one sample per pixel, and box-filtered down).
 - The rasterizer of ``datagen render``'s labels (:class:`datagen.labels.Labeler`,
   :mod:`evaluation.raster`) renders the x/y/z primitives of all instances, one call per
   axis; each instance's targets are its own labels only.
@@ -227,6 +228,67 @@ def background_files(entries: list[str], dataset: Path, split: str) -> tuple[boo
     return use_textures, files
 
 
+def _offscreen_renderer(width: int, height: int):
+    """A pyrender ``OffscreenRenderer`` of (width, height) px with a ``render_rgba(scene)``
+    method: (height, width, 4) uint8, drawn with one sample per pixel, colour read back only.
+
+    pyrender 0.1.45 always draws 4x multisampled and reads the depth back too (then
+    linearizes it). On Mesa's llvmpipe, the CPU GL, multisampling made a sheet's draw 3-4x
+    slower (many small triangles: 18.4 vs 5.3 ms for 11 hex nuts, 320 x 240), more than
+    drawing 2 x 2 supersampled (11.1 ms), which gives the same four samples per pixel and
+    antialiases the shading too. (pyrender's OSMesa platform needs a PyOpenGL with
+    ``OSMesaCreateContextAttribs``, which the locked one lacks: EGL only.)
+    """
+    import pyrender
+    from OpenGL import GL
+
+    class Renderer(pyrender.Renderer):
+        def _configure_main_framebuffer(self) -> None:
+            dims = (self.viewport_width, self.viewport_height)
+            if self._main_fb is not None and self._main_fb_dims != dims:
+                self._delete_main_framebuffer()
+            if self._main_fb is None:
+                cb, db = GL.glGenRenderbuffers(2)
+                for rb, fmt in ((cb, GL.GL_RGBA8), (db, GL.GL_DEPTH_COMPONENT24)):
+                    GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, rb)
+                    GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, fmt, *dims)
+                fb = GL.glGenFramebuffers(1)
+                GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, fb)
+                GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, GL.GL_COLOR_ATTACHMENT0, GL.GL_RENDERBUFFER, cb)
+                GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, GL.GL_DEPTH_ATTACHMENT, GL.GL_RENDERBUFFER, db)
+                # pyrender's forward pass draws into _main_fb_ms: here the one framebuffer
+                self._main_fb = self._main_fb_ms = fb
+                self._main_cb, self._main_db = cb, db
+                self._main_fb_dims = dims
+
+        def _delete_main_framebuffer(self) -> None:
+            if self._main_fb is not None:
+                GL.glDeleteFramebuffers(1, [self._main_fb])
+                GL.glDeleteRenderbuffers(2, [self._main_cb, self._main_db])
+            self._main_fb = self._main_fb_ms = self._main_cb = self._main_db = None
+            self._main_fb_dims = (None, None)
+
+        def _read_main_framebuffer(self, scene, flags):
+            w, h = self._main_fb_dims
+            GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb)
+            buf = GL.glReadPixels(0, 0, w, h, GL.GL_RGBA, GL.GL_UNSIGNED_BYTE)
+            return np.ascontiguousarray(np.frombuffer(buf, np.uint8).reshape(h, w, 4)[::-1]), None
+
+    class Offscreen(pyrender.OffscreenRenderer):
+        def _create(self) -> None:
+            super()._create()  # leaves the context current; its Renderer holds no GL object yet
+            self._renderer = Renderer(self.viewport_width, self.viewport_height)
+
+        def render_rgba(self, scene) -> np.ndarray:
+            self._platform.make_current()
+            flags = pyrender.RenderFlags.RGBA | pyrender.RenderFlags.OFFSCREEN
+            rgba, _ = self._renderer.render(scene, flags)
+            self._platform.make_uncurrent()
+            return rgba
+
+    return Offscreen(width, height)
+
+
 class SheetRenderer:
     """Renders sheets of one object (pyrender for the RGBA, the label rasterizer for the
     primitives). Create it in the process that uses it (a DataLoader worker): it holds an
@@ -249,10 +311,13 @@ class SheetRenderer:
         colours = getattr(self.tm.visual, "vertex_colors", None)
         self.has_colours = self.tm.visual.kind == "vertex" and colours is not None and len(np.unique(colours, axis=0)) > 1
         self._pyrender = pyrender
-        self.renderer = pyrender.OffscreenRenderer(cfg.width, cfg.height)
+        ss = cfg.supersample
+        self.renderer = _offscreen_renderer(ss * cfg.width, ss * cfg.height)
         self.scene = pyrender.Scene(bg_color=[0.0, 0.0, 0.0, 0.0])
-        cam = pyrender.IntrinsicsCamera(self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2],
-                                        znear=NEAR, zfar=FAR)
+        # pixel x covers [x, x + 1) in both grids (GL's and the rasterizer's), so the
+        # supersampled image's camera is K scaled by s
+        Ks = np.diag([ss, ss, 1.0]) @ self.K
+        cam = pyrender.IntrinsicsCamera(Ks[0, 0], Ks[1, 1], Ks[0, 2], Ks[1, 2], znear=NEAR, zfar=FAR)
         # pyrender's camera looks along its -z with y up: flipping y and z makes the world
         # frame the OpenCV camera frame, so model and light poses are camera-frame poses
         self.scene.add(cam, pose=np.diag([1.0, -1.0, -1.0, 1.0]))
@@ -339,7 +404,9 @@ class SheetRenderer:
         """
         n = len(R)
         self._set_scene(rng, R, t)
-        rgba, _ = self.renderer.render(self.scene, flags=self._pyrender.RenderFlags.RGBA)
+        rgba = self.renderer.render_rgba(self.scene)
+        if self.cfg.supersample > 1:  # an integer factor: INTER_AREA is the box filter
+            rgba = cv2.resize(rgba, (self.cfg.width, self.cfg.height), interpolation=cv2.INTER_AREA)
         labels = np.empty((3, self.cfg.height, self.cfg.width), np.int32)
         base = PRIMITIVE_ID  # the primitive boxes of the Labeler's object 0
         for a in range(3):

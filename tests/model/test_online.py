@@ -136,6 +136,30 @@ def test_primitives_and_silhouette_agree_with_datagen_render_for_the_same_pose(o
     assert checked >= 2
 
 
+def test_supersampling_box_filters_a_2x2_grid_of_samples_per_pixel():
+    """At ``supersample: 2`` a pixel's alpha is the mean of 2 x 2 samples: one of the five
+    levels 255 k / 4, partial on the silhouette's edge; the silhouette (alpha > 127) lies
+    within one pixel of the single-sample one, and the two covered areas differ by less
+    than the edge's pixel count."""
+    R = random_rotations(np.random.default_rng(3), 2)
+    t = np.array([[-60.0, 0.0, 500.0], [70.0, 10.0, 400.0]])
+    alpha = {}
+    for ss in (1, 2):
+        ren = SheetRenderer(bop.model_path(bop.models_dir(BUILTIN), 10), 110.0,
+                            _online_cfg(**{"data.online.supersample": ss}).online)
+        alpha[ss] = ren.render_poses(np.random.default_rng(0), R, t).rgba[..., 3].astype(float)
+        ren.close()
+    assert set(np.unique(alpha[1])) == {0.0, 255.0}
+    levels = 255 * np.arange(5) / 4
+    assert np.abs(alpha[2][..., None] - levels).min(-1).max() <= 1
+    partial = (alpha[2] > 1) & (alpha[2] < 254)
+    assert partial.sum() > 20
+    one = alpha[1] > 127
+    assert_within_one_pixel(alpha[2] > 127, one)
+    edge = _grow(one) & _grow(~one)  # the pixels on either side of the boundary
+    assert abs(alpha[2].sum() / 255 - one.sum()) < edge.sum()
+
+
 def test_keypoints_bound_the_primitive_as_its_projected_box():
     """The bar and cube of axis a form the box [-15, 105] x [-15, 15]^2 u, whose silhouette
     is the convex hull of its 8 projected corners: 4 cube corners (keypoints 1-8 on the
