@@ -4,7 +4,9 @@
 # only as backgrounds for the online crops. Format: configs/demo/*.yaml.
 objects: [10, 5]
 train: {datagen: configs/datagen/demo-train.yaml, scenes: 8, seed: 0}
-scans: {datagen: configs/datagen/demo-train.yaml, scenes: 2, frames: 12, seed: 1000}
+# 8 scans: 20 and 26 placements of the two objects (2 scans held 3 of the l_bracket, too
+# few to measure a bar: their AR was 0.490 where all 8 give 0.285)
+scans: {datagen: configs/datagen/demo-train.yaml, scenes: 8, frames: 12, seed: 1000}
 model: {config: configs/model/cpu.yaml, detections: gt, sigma_o: null, sigma_icp: .inf}
 slam: configs/slam/default.yaml
 evaluate: {metrics: "bop,add,auc", workers: 1}
