@@ -51,6 +51,9 @@ class OnlineConfig(StrictConfig):
     # Antialiasing: the sheet is drawn at this factor of width and height (one sample per
     # pixel) and box-filtered down; 1 = none. (Four samples per pixel at 2, as 4x MSAA.)
     supersample: int = Field(2, ge=1, le=4)
+    # Neighbours: the probability per instance of another object of the dataset (uniform
+    # rotation) placed by its crop but never over the instance (model.online.distractor_poses)
+    distractors: float = Field(0.0, ge=0, le=1)
     lights: tuple[int, int] = (1, 3)  # directional lights per render
     intensity: Range = (1.0, 5.0)  # W/m^2 per light (pyrender)
     ambient: Range = (0.05, 0.4)  # ambient light, linear RGB

@@ -55,10 +55,11 @@ from evaluation.geometry.transforms import axis_angle_to_matrix  # noqa: E402
 from prima6d_common.errors import UserError  # noqa: E402
 
 from .config import DataConfig, OnlineConfig  # noqa: E402
-from .crop import crop_box, crop_image  # noqa: E402
+from .crop import crop_box, crop_image, to_crop  # noqa: E402
 from .data import crop_item, keypoint_targets, load_augmenter  # noqa: E402
 
-__all__ = ["OnlineCrops", "Sheet", "SheetRenderer", "background_files", "random_rotations", "sheet_poses"]
+__all__ = ["OnlineCrops", "Sheet", "SheetRenderer", "background_files", "distractor_poses", "random_rotations",
+           "sheet_poses"]
 
 
 #: Candidate instances per render, and the free margin around each footprint (fraction of
@@ -127,6 +128,7 @@ class Sheet:
         prim_labels: (3 axes, H, W) int32 primitive labels: 2 i on instance i's cube,
             2 i + 1 on its bar, -1 elsewhere.
         boxes: (n, 4) int (x, y, w, h), the bbox of each projected model (BOP bbox_obj).
+        distractors: the number of neighbours drawn (other objects, outside every box).
     """
 
     R: np.ndarray
@@ -135,6 +137,7 @@ class Sheet:
     rgba: np.ndarray
     prim_labels: np.ndarray
     boxes: np.ndarray  # (n, 4) int (x, y, w, h): bbox of the projected model (BOP bbox_obj)
+    distractors: int = 0
 
 
 def _footprint(points: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -191,6 +194,59 @@ def sheet_poses(rng: np.random.Generator, cfg: OnlineConfig, extent: np.ndarray,
     return Rs[keep].reshape(-1, 3, 3), ts[keep].reshape(-1, 3)
 
 
+def distractor_poses(rng: np.random.Generator, cfg: OnlineConfig, boxes: np.ndarray, zmax: np.ndarray,
+                     hulls: list[np.ndarray], tries: int = 8) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """Neighbours of a sheet's instances: other objects in their crops, never in front of
+    them.
+
+    With probability ``cfg.distractors`` per instance, up to ``tries`` candidates are drawn:
+    a model of ``hulls``, a uniform rotation, a depth uniform in ``cfg.distance``, and an
+    image position uniform over the instance's crop square (side 1.2 x the box's longer
+    side) grown by half the neighbour's own bounds. The first candidate is kept that lies
+    wholly behind (camera z) every instance whose box, grown by 2 px, its bounds overlap.
+    So a neighbour shows in the crop, beside or behind the instance, but never hides it:
+    each instance's pixels are those of the sheet without neighbours.
+
+    Args:
+        rng: the random generator.
+        cfg: the ``data.online`` configuration.
+        boxes: (n, 4) float (u0, v0, u1, v1) px, the image bounds of each instance's model.
+        zmax: (n,) the largest camera z of each instance's model, mm.
+        hulls: per distractor model, (k, 3) points whose hull bounds it, mm.
+        tries: candidates per instance.
+
+    Returns:
+        ``[(model index, R (3, 3), t (3,) mm), ...]``.
+    """
+    if not hulls or cfg.distractors <= 0:
+        return []
+    K = camera_matrix(cfg)
+    Kinv = np.linalg.inv(K)
+    grown = boxes + np.array([-2.0, -2.0, 2.0, 2.0])
+    out = []
+    for b in boxes:
+        if rng.random() >= cfg.distractors:
+            continue
+        centre, side = 0.5 * (b[:2] + b[2:]), 1.2 * (b[2:] - b[:2]).max()
+        for _ in range(tries):
+            j = int(rng.integers(len(hulls)))
+            R = random_rotations(rng, 1)[0]
+            z = rng.uniform(*cfg.distance)
+            fp = _footprint(hulls[j], R, z * (Kinv @ np.r_[centre, 1.0]), K)
+            reach = 0.5 * side + 0.5 * (fp[2:] - fp[:2])
+            t = z * (Kinv @ np.r_[centre + rng.uniform(-1, 1, 2) * reach, 1.0])
+            zs = hulls[j] @ R[2] + t[2]
+            if zs.min() < NEAR:
+                continue
+            fp = _footprint(hulls[j], R, t, K)
+            over = (fp[0] < grown[:, 2]) & (grown[:, 0] < fp[2]) & (fp[1] < grown[:, 3]) & (grown[:, 1] < fp[3])
+            if over.any() and zs.min() <= zmax[over].max():
+                continue
+            out.append((j, R, t))
+            break
+    return out
+
+
 def background_files(entries: list[str], dataset: Path, split: str) -> tuple[bool, list[Path]]:
     """The background sources of ``data.online.backgrounds``.
 
@@ -226,6 +282,16 @@ def background_files(entries: list[str], dataset: Path, split: str) -> tuple[boo
             raise OnlineConfigError(f"data.online.backgrounds: '{e}' has no images ({where})")
         files += found
     return use_textures, files
+
+
+def _gl_arrays(pyrender, tm) -> tuple[dict, bool]:
+    """pyrender ``Primitive`` arrays of a flat-shaded trimesh (positions, normals, indices,
+    vertex colours when it has several), and whether it has them."""
+    colours = getattr(tm.visual, "vertex_colors", None)
+    has = tm.visual.kind == "vertex" and colours is not None and len(np.unique(colours, axis=0)) > 1
+    proto = pyrender.Mesh.from_trimesh(tm, smooth=False).primitives[0]
+    return {"positions": proto.positions, "normals": proto.normals, "indices": proto.indices,
+            "color_0": proto.color_0 if has else None}, has
 
 
 def _offscreen_renderer(width: int, height: int):
@@ -295,7 +361,8 @@ class SheetRenderer:
     EGL context."""
 
     def __init__(self, mesh_path: Path, diameter: float, cfg: OnlineConfig,
-                 symmetries: np.ndarray | None = None) -> None:
+                 symmetries: np.ndarray | None = None, distractors: list[Path] = ()) -> None:
+        """``distractors``: the model files of the neighbours (``data.online.distractors``)."""
         import pyrender
 
         self.cfg, self.diameter, self.symmetries = cfg, diameter, symmetries
@@ -308,8 +375,6 @@ class SheetRenderer:
         self.rests = stable_poses(v, np.asarray(self.tm.faces)) if cfg.rotation == "stable" else None
         self.labeler = Labeler(cfg.width, cfg.height)
         self.labeler.add_primitive(0, diameter)
-        colours = getattr(self.tm.visual, "vertex_colors", None)
-        self.has_colours = self.tm.visual.kind == "vertex" and colours is not None and len(np.unique(colours, axis=0)) > 1
         self._pyrender = pyrender
         ss = cfg.supersample
         self.renderer = _offscreen_renderer(ss * cfg.width, ss * cfg.height)
@@ -323,24 +388,28 @@ class SheetRenderer:
         self.scene.add(cam, pose=np.diag([1.0, -1.0, -1.0, 1.0]))
         # the model's vertex arrays, once; each render draws them instanced, one mesh per
         # material group (in pyrender a draw call and its lighting set-up cost ~0.8 ms)
-        proto = pyrender.Mesh.from_trimesh(self.tm, smooth=False).primitives[0]
-        self._arrays = {"positions": proto.positions, "normals": proto.normals, "indices": proto.indices,
-                        "color_0": proto.color_0 if self.has_colours else None}
+        self._arrays, self.has_colours = _gl_arrays(pyrender, self.tm)
+        self.d_hulls, self._d_arrays = [], []
+        for path in distractors:
+            tm = bop.load_model(path)
+            self.d_hulls.append(hull_points(np.asarray(tm.vertices, np.float64)))
+            self._d_arrays.append(_gl_arrays(pyrender, tm))
         self._nodes: list = []
         self._lights: list = []
 
-    def _material(self, rng: np.random.Generator):
+    def _material(self, rng: np.random.Generator, has_colours: bool):
         """A material drawn from ``materials``: grey with a tint (as datagen's parts), or a
         near-white tint multiplying the model's vertex colours."""
         m = self.cfg.materials
-        g = rng.uniform(0.7, 1.0) if self.has_colours else rng.uniform(*m.grey)
+        g = rng.uniform(0.7, 1.0) if has_colours else rng.uniform(*m.grey)
         colour = np.clip(g * (1 + rng.uniform(-m.tint, m.tint, 3)), 0, 1)
         return self._pyrender.MetallicRoughnessMaterial(
             baseColorFactor=np.r_[colour, 1.0], metallicFactor=float(rng.uniform(*m.metallic)),
             roughnessFactor=float(rng.uniform(*m.roughness)))
 
-    def _set_scene(self, rng: np.random.Generator, R: np.ndarray, t: np.ndarray) -> None:
-        """Instances (in up to 3 material groups), lights and ambient of the next render."""
+    def _set_scene(self, rng: np.random.Generator, R: np.ndarray, t: np.ndarray, distractors: list) -> None:
+        """Instances (in up to 3 material groups), lights, ambient and then the neighbours
+        (a material per model) of the next render."""
         pr, c = self._pyrender, self.cfg
         for node in self._nodes + self._lights:
             self.scene.remove_node(node)
@@ -348,8 +417,8 @@ class SheetRenderer:
         poses = np.tile(np.eye(4), (len(R), 1, 1))
         poses[:, :3, :3], poses[:, :3, 3] = R, t
         for g in range(min(len(R), 3)):
-            prim = pr.Primitive(**self._arrays, material=self._material(rng), mode=pr.constants.GLTF.TRIANGLES,
-                                poses=poses[g::3])
+            prim = pr.Primitive(**self._arrays, material=self._material(rng, self.has_colours),
+                                mode=pr.constants.GLTF.TRIANGLES, poses=poses[g::3])
             self._nodes.append(self.scene.add(pr.Mesh([prim])))
         for _ in range(int(rng.integers(c.lights[0], c.lights[1] + 1))):
             # a direction into the scene from the camera's side (camera frame: z forward);
@@ -365,6 +434,14 @@ class SheetRenderer:
             light = pr.DirectionalLight(color=tint, intensity=float(rng.uniform(*c.intensity)))
             self._lights.append(self.scene.add(light, pose=pose))
         self.scene.ambient_light = np.full(3, rng.uniform(*c.ambient))
+        for j in sorted({d[0] for d in distractors}):
+            dp = np.tile(np.eye(4), (sum(d[0] == j for d in distractors), 1, 1))
+            dp[:, :3, :3] = [d[1] for d in distractors if d[0] == j]
+            dp[:, :3, 3] = [d[2] for d in distractors if d[0] == j]
+            arrays, colours = self._d_arrays[j]
+            prim = pr.Primitive(**arrays, material=self._material(rng, colours), mode=pr.constants.GLTF.TRIANGLES,
+                                poses=dp)
+            self._nodes.append(self.scene.add(pr.Mesh([prim])))
 
     def render(self, rng: np.random.Generator) -> Sheet:
         """A new sheet of random poses (at least one instance).
@@ -384,26 +461,34 @@ class SheetRenderer:
             raise OnlineConfigError(
                 f"data.online.distance: the object (footprint radius {np.linalg.norm(self.extent, axis=1).max():.0f} "
                 f"mm) does not fit a {self.cfg.width}x{self.cfg.height} image at {list(self.cfg.distance)} mm")
-        sheet = self.render_poses(rng, R, t)
+        dis = []
+        if self.d_hulls:
+            fps = np.array([_footprint(self.hull, R[k], t[k], self.K) for k in range(len(R))])
+            zmax = np.array([(self.hull @ R[k][2]).max() + t[k][2] for k in range(len(R))])
+            dis = distractor_poses(rng, self.cfg, fps, zmax, self.d_hulls)
+        sheet = self.render_poses(rng, R, t, dis)
         if not sheet.rgba[..., 3].any():
             raise OnlineConfigError(
                 f"data.online.distance: the object renders nothing at {list(self.cfg.distance)} mm "
                 f"(fx {self.cfg.fx} px; the far plane is at {FAR:.0f} mm)")
         return sheet
 
-    def render_poses(self, rng: np.random.Generator, R: np.ndarray, t: np.ndarray) -> Sheet:
+    def render_poses(self, rng: np.random.Generator, R: np.ndarray, t: np.ndarray,
+                     distractors: list[tuple[int, np.ndarray, np.ndarray]] = ()) -> Sheet:
         """The sheet of given poses, under random materials and lights from ``rng``.
 
         Args:
             rng: the random generator.
             R: (n, 3, 3) model-to-camera rotations.
             t: (n, 3) model-to-camera translations, mm; the footprints must not overlap.
+            distractors: neighbours ``(model index, R, t)`` (:func:`distractor_poses`),
+                drawn in the RGBA only; their materials are drawn from ``rng`` last.
 
         Returns:
             The sheet.
         """
         n = len(R)
-        self._set_scene(rng, R, t)
+        self._set_scene(rng, R, t, list(distractors))
         rgba = self.renderer.render_rgba(self.scene)
         if self.cfg.supersample > 1:  # an integer factor: INTER_AREA is the box filter
             rgba = cv2.resize(rgba, (self.cfg.width, self.cfg.height), interpolation=cv2.INTER_AREA)
@@ -421,7 +506,7 @@ class SheetRenderer:
             x0, y0 = np.ceil(fp[:2] - 0.5).astype(int)
             x1, y1 = np.floor(fp[2:] - 0.5).astype(int)
             boxes[k] = (x0, y0, max(x1 - x0, 0), max(y1 - y0, 0))
-        return Sheet(R, t, self.K, np.ascontiguousarray(rgba), labels, boxes)
+        return Sheet(R, t, self.K, np.ascontiguousarray(rgba), labels, boxes, len(distractors))
 
     def primitive_crops(self, sheet: Sheet, k: int, box: np.ndarray, size: int) -> np.ndarray:
         """``crop_image`` of instance k's three primitive images, computed on the image
@@ -520,6 +605,15 @@ class OnlineCrops(IterableDataset):
         self.mesh_path = bop.model_path(mdir, obj_id)
         if not self.mesh_path.is_file():
             raise bop.FormatError(self.mesh_path, None, f"model file of object {obj_id} not found")
+        self.distractors: list[Path] = []
+        if cfg.online.distractors > 0:
+            self.distractors = [bop.model_path(mdir, o) for o in sorted(info) if o != obj_id]
+            if not self.distractors:
+                raise OnlineConfigError(f"data.online.distractors: {mdir / 'models_info.json'} has no other "
+                                        f"object than {obj_id}")
+            for path in self.distractors:
+                if not path.is_file():
+                    raise bop.FormatError(path, None, "model file of a distractor not found")
         self.use_textures, self.files = background_files(cfg.online.backgrounds, self.dataset, split)
         load_augmenter(cfg.augment)  # fail here, not in a worker, on a bad augmentation config
 
@@ -527,7 +621,7 @@ class OnlineCrops(IterableDataset):
         info = get_worker_info()
         wid = 0 if info is None else info.id
         rng = np.random.default_rng([self.seed, self.start, wid, 7001])
-        ren = SheetRenderer(self.mesh_path, self.diameter, self.cfg.online, self.symmetries)
+        ren = SheetRenderer(self.mesh_path, self.diameter, self.cfg.online, self.symmetries, self.distractors)
         bgs = Backgrounds(self.use_textures, self.files, rng)
         augment = load_augmenter(self.cfg.augment)
         count = 0
@@ -549,7 +643,13 @@ class OnlineCrops(IterableDataset):
         bg = bgs.patch(rng, S).astype(np.float32)
         rgb = np.clip(rgba[..., :3] + (1.0 - alpha) * bg, 0, 255).round().astype(np.uint8)
         if augment is not None:
-            rgb = augment(rgb, alpha[..., 0] > 0.5, rng)
+            mask = alpha[..., 0] > 0.5
+            if sheet.distractors:  # neighbours outside the box (+1 px) are not the object
+                x, y, w, h = sheet.boxes[k]
+                (c0, r0), (c1, r1) = to_crop(np.array([[x - 1.0, y - 1.0], [x + w + 2.0, y + h + 2.0]]), box, S)
+                centres = np.arange(S) + 0.5
+                mask &= ((centres >= r0) & (centres < r1))[:, None] & ((centres >= c0) & (centres < c1))[None]
+            rgb = augment(rgb, mask, rng)
         prims = ren.primitive_crops(sheet, k, box, S)
         kp = keypoint_targets(sheet.R[k], sheet.t[k], sheet.K, self.diameter, box, S)
         return {**crop_item(rgb, prims, kp, box, count),

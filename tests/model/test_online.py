@@ -21,6 +21,7 @@ from model.online import (
     OnlineConfigError,
     OnlineCrops,
     SheetRenderer,
+    distractor_poses,
     random_rotations,
     sheet_poses,
     stable_rotations,
@@ -160,6 +161,48 @@ def test_supersampling_box_filters_a_2x2_grid_of_samples_per_pixel():
     assert abs(alpha[2].sum() / 255 - one.sum()) < edge.sum()
 
 
+def test_neighbours_show_in_the_crops_but_never_in_front_of_an_instance():
+    """``data.online.distractors``: other objects drawn beside or behind the instances.
+    With the same poses and random state, every pixel an instance fully covers is the same
+    with and without its neighbours (its materials and lights are drawn first), the
+    neighbours add pixels outside the instances, and a neighbour whose bounds reach into
+    an instance's box lies wholly behind that instance."""
+    cfg = _online_cfg(**{"data.online.distractors": 1.0}).online
+    mdir = bop.models_dir(BUILTIN)
+    others = [bop.model_path(mdir, o) for o in (1, 5, 8)]
+    ren = SheetRenderer(bop.model_path(mdir, 10), 110.0, cfg, distractors=others)
+    rng = np.random.default_rng(2)
+    checked = behind = 0
+    for _ in range(6):
+        R, t = sheet_poses(rng, cfg, ren.extent, random_rotations(rng, 48))
+        fps = np.array([_bounds(ren.hull, R[k], t[k], ren.K) for k in range(len(R))])
+        zmax = np.array([(ren.hull @ R[k][2]).max() + t[k][2] for k in range(len(R))])
+        dis = distractor_poses(rng, cfg, fps, zmax, ren.d_hulls)
+        assert len(dis) >= len(R) // 2  # one per instance, unless 8 tries all failed
+        for j, Rd, td in dis:
+            fp = _bounds(ren.d_hulls[j], Rd, td, ren.K)
+            over = (fp[0] < fps[:, 2] + 2) & (fps[:, 0] - 2 < fp[2]) & (fp[1] < fps[:, 3] + 2) & (fps[:, 1] - 2 < fp[3])
+            zmin = (ren.d_hulls[j] @ Rd[2]).min() + td[2]
+            assert not over.any() or zmin > zmax[over].max()
+            behind += int(over.any())
+        alone = ren.render_poses(np.random.default_rng(0), R, t)
+        crowded = ren.render_poses(np.random.default_rng(0), R, t, dis)
+        assert crowded.distractors == len(dis) and alone.distractors == 0
+        full = alone.rgba[..., 3] == 255
+        assert np.array_equal(alone.rgba[full], crowded.rgba[full])
+        assert (crowded.rgba[..., 3] > alone.rgba[..., 3]).sum() > 50
+        checked += 1
+    ren.close()
+    assert checked == 6 and behind >= 3
+
+
+def _bounds(points: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(u0, v0, u1, v1) px of the projected points."""
+    uv = (points @ R.T + t) @ K.T
+    uv = uv[:, :2] / uv[:, 2:]
+    return np.r_[uv.min(0), uv.max(0)]
+
+
 def test_keypoints_bound_the_primitive_as_its_projected_box():
     """The bar and cube of axis a form the box [-15, 105] x [-15, 15]^2 u, whose silhouette
     is the convex hull of its 8 projected corners: 4 cube corners (keypoints 1-8 on the
@@ -286,6 +329,13 @@ def test_bad_input_gives_one_line_naming_the_value(crop_set, tmp_path):
     near = _online_cfg(**{"data.online.distance": [30.0, 40.0]})
     with pytest.raises(OnlineConfigError, match="does not fit"):
         next(iter(OnlineCrops(crop_set, "train_pbr", 10, near)))
+    alone = tmp_path / "alone"
+    (alone / "models").mkdir(parents=True)
+    info = json.loads((bop.models_dir(crop_set) / "models_info.json").read_text())
+    (alone / "models" / "models_info.json").write_text(json.dumps({"10": info["10"]}))
+    (alone / "models" / "obj_000010.ply").write_bytes(bop.model_path(bop.models_dir(crop_set), 10).read_bytes())
+    with pytest.raises(OnlineConfigError, match="distractors: .* has no other object than 10"):
+        OnlineCrops(alone, "train_pbr", 10, _online_cfg(**{"data.online.distractors": 0.5}))
     # through the command line: one line, exit 2
     cfg = tmp_path / "online-empty.yaml"
     cfg.write_text(TINY.read_text().replace("workers: 0}", f"workers: 0, source: online, "
