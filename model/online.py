@@ -14,6 +14,9 @@ Route, one *sheet* per render call:
   render``'s parts), 1-3 directional lights of random direction and intensity, ambient
   light, transparent background, antialiased by supersampling (``data.online.supersample``:
   drawn at s x the resolution, one sample per pixel, and box-filtered down).
+- Optionally (``data.online.distractors``), other objects of the dataset are drawn as
+  neighbours in the instances' crops, beside or wholly behind them
+  (:func:`distractor_poses`): in the RGBA only, never over an instance.
 - The rasterizer of ``datagen render``'s labels (:class:`datagen.labels.Labeler`,
   :mod:`evaluation.raster`) renders the x/y/z primitives of all instances, one call per
   axis; each instance's targets are its own labels only.
@@ -128,7 +131,8 @@ class Sheet:
         prim_labels: (3 axes, H, W) int32 primitive labels: 2 i on instance i's cube,
             2 i + 1 on its bar, -1 elsewhere.
         boxes: (n, 4) int (x, y, w, h), the bbox of each projected model (BOP bbox_obj).
-        distractors: the number of neighbours drawn (other objects, outside every box).
+        distractors: the number of neighbours drawn (other objects, beside or behind the
+            instances: :func:`distractor_poses`).
     """
 
     R: np.ndarray
