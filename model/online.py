@@ -54,7 +54,7 @@ from evaluation import bop  # noqa: E402
 from evaluation.errors import hull_points, project, transform  # noqa: E402
 from evaluation.geometry import primitive as P  # noqa: E402
 from evaluation.geometry.symmetry import canonical_rotations, symmetry_transforms  # noqa: E402
-from evaluation.geometry.transforms import axis_angle_to_matrix  # noqa: E402
+from evaluation.geometry.transforms import axis_angle_to_matrix, make_T  # noqa: E402
 from prima6d_common.errors import UserError  # noqa: E402
 
 from .config import DataConfig, OnlineConfig  # noqa: E402
@@ -145,9 +145,15 @@ class Sheet:
 
 
 def _footprint(points: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """(4,) float (u0, v0, u1, v1) px: image bounds of model points (m, 3) at pose (R, t)."""
+    """(..., 4) float (u0, v0, u1, v1) px: image bounds of model points (m, 3) at pose(s)
+    R (..., 3, 3), t (..., 3)."""
     uv = project(transform(R, t, points), K)
-    return np.concatenate([uv.min(0), uv.max(0)])
+    return np.concatenate([uv.min(-2), uv.max(-2)], -1)
+
+
+def _overlaps(fp: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """(k,) bool: whether the bounds fp (4,) overlap each of boxes (k, 4), all (u0, v0, u1, v1)."""
+    return (fp[0] < boxes[:, 2]) & (boxes[:, 0] < fp[2]) & (fp[1] < boxes[:, 3]) & (boxes[:, 1] < fp[3])
 
 
 def sheet_poses(rng: np.random.Generator, cfg: OnlineConfig, extent: np.ndarray,
@@ -191,7 +197,7 @@ def sheet_poses(rng: np.random.Generator, cfg: OnlineConfig, extent: np.ndarray,
         fp = np.concatenate([fp[:2] - g, fp[2:] + g])
         if fp[0] < 0 or fp[1] < 0 or fp[2] > cfg.width or fp[3] > cfg.height:
             continue
-        if any(fp[0] < o[2] and o[0] < fp[2] and fp[1] < o[3] and o[1] < fp[3] for o in taken):
+        if taken and _overlaps(fp, np.array(taken)).any():
             continue
         taken.append(fp)
         keep.append(k)
@@ -243,7 +249,7 @@ def distractor_poses(rng: np.random.Generator, cfg: OnlineConfig, boxes: np.ndar
             if zs.min() < NEAR:
                 continue
             fp = _footprint(hulls[j], R, t, K)
-            over = (fp[0] < grown[:, 2]) & (grown[:, 0] < fp[2]) & (fp[1] < grown[:, 3]) & (grown[:, 1] < fp[3])
+            over = _overlaps(fp, grown)
             if over.any() and zs.min() <= zmax[over].max():
                 continue
             out.append((j, R, t))
@@ -418,8 +424,7 @@ class SheetRenderer:
         for node in self._nodes + self._lights:
             self.scene.remove_node(node)
         self._nodes, self._lights = [], []
-        poses = np.tile(np.eye(4), (len(R), 1, 1))
-        poses[:, :3, :3], poses[:, :3, 3] = R, t
+        poses = make_T(R, t)
         for g in range(min(len(R), 3)):
             prim = pr.Primitive(**self._arrays, material=self._material(rng, self.has_colours),
                                 mode=pr.constants.GLTF.TRIANGLES, poses=poses[g::3])
@@ -439,9 +444,7 @@ class SheetRenderer:
             self._lights.append(self.scene.add(light, pose=pose))
         self.scene.ambient_light = np.full(3, rng.uniform(*c.ambient))
         for j in sorted({d[0] for d in distractors}):
-            dp = np.tile(np.eye(4), (sum(d[0] == j for d in distractors), 1, 1))
-            dp[:, :3, :3] = [d[1] for d in distractors if d[0] == j]
-            dp[:, :3, 3] = [d[2] for d in distractors if d[0] == j]
+            dp = make_T([d[1] for d in distractors if d[0] == j], [d[2] for d in distractors if d[0] == j])
             arrays, colours = self._d_arrays[j]
             prim = pr.Primitive(**arrays, material=self._material(rng, colours), mode=pr.constants.GLTF.TRIANGLES,
                                 poses=dp)
@@ -467,9 +470,8 @@ class SheetRenderer:
                 f"mm) does not fit a {self.cfg.width}x{self.cfg.height} image at {list(self.cfg.distance)} mm")
         dis = []
         if self.d_hulls:
-            fps = np.array([_footprint(self.hull, R[k], t[k], self.K) for k in range(len(R))])
-            zmax = np.array([(self.hull @ R[k][2]).max() + t[k][2] for k in range(len(R))])
-            dis = distractor_poses(rng, self.cfg, fps, zmax, self.d_hulls)
+            zmax = transform(R, t, self.hull)[..., 2].max(-1)
+            dis = distractor_poses(rng, self.cfg, _footprint(self.hull, R, t, self.K), zmax, self.d_hulls)
         sheet = self.render_poses(rng, R, t, dis)
         if not sheet.rgba[..., 3].any():
             raise OnlineConfigError(
@@ -503,13 +505,10 @@ class SheetRenderer:
             for k in range(n):
                 items += [(base, R[k], t[k]), (base + 1 + a, R[k], t[k])]
             _, labels[a] = self.labeler.ren.render_instances(items, self.K)
-        boxes = np.empty((n, 4), int)
-        for k in range(n):
-            # the pixels whose centres (x + 0.5, y + 0.5) the projected model spans
-            fp = _footprint(self.hull, R[k], t[k], self.K)
-            x0, y0 = np.ceil(fp[:2] - 0.5).astype(int)
-            x1, y1 = np.floor(fp[2:] - 0.5).astype(int)
-            boxes[k] = (x0, y0, max(x1 - x0, 0), max(y1 - y0, 0))
+        # the pixels whose centres (x + 0.5, y + 0.5) the projected models span
+        fp = _footprint(self.hull, R, t, self.K).reshape(n, 4)
+        lo, hi = np.ceil(fp[:, :2] - 0.5).astype(int), np.floor(fp[:, 2:] - 0.5).astype(int)
+        boxes = np.concatenate([lo, np.maximum(hi - lo, 0)], 1)
         return Sheet(R, t, self.K, np.ascontiguousarray(rgba), labels, boxes, len(distractors))
 
     def primitive_crops(self, sheet: Sheet, k: int, box: np.ndarray, size: int) -> np.ndarray:
