@@ -1,6 +1,7 @@
 """Where do the single views fail? Errors by resting pose and by neighbours in the crop.
 
     python benchmarks/failure_breakdown.py [--learning-out out/learning] [--method prima6drgb]
+                                           [--renders 120]
 
 An offline study on a finished run of benchmarks/learning.py (its test scans and one result
 file, ``OUT/results/METHOD_builtin-test.csv`` with its uncertainty sidecar). Each estimate is
@@ -18,7 +19,16 @@ Per object it prints, for groups of the matched estimates:
 the number of instances and of placements (an object resting at one place of a scan, seen
 in every frame), the median ADD(-S) (mm) and its share within 0.1 d, and the median
 rotation error (deg; the smallest over the model's symmetries) with the share beyond 150
-deg. Nothing is written.
+deg.
+
+With ``--renders N`` it then asks whether the same views fail in the training distribution:
+per object and resting pose, the run's trained network on N clean crops that the online
+source renders of that rest (``model.online``: the run's ``data.online`` camera, distances
+and elevations, procedural backgrounds, the GT box, no jitter, no augmentation), posed as
+``model predict`` poses (Algorithm 1 at the calibrated sigma_o, PnP, the box fit). It prints
+the same error columns and the median keypoint error (image px). A rest that fails there
+too is ambiguous or under-learnt; one that fails only on the scans is a rendering gap.
+Nothing is written.
 """
 
 from __future__ import annotations
@@ -28,6 +38,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import torch
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -35,8 +46,15 @@ sys.path.insert(0, str(REPO))
 from datagen.sampler import stable_poses  # noqa: E402
 from evaluation import bop  # noqa: E402
 from evaluation.calibration import estimate_errors  # noqa: E402
-from evaluation.errors import rotation_error  # noqa: E402
+from evaluation.errors import add_or_adds, hull_points, rotation_error  # noqa: E402
+from evaluation.geometry.primitive import SIGMA_O  # noqa: E402
 from evaluation.geometry.symmetry import symmetry_transforms  # noqa: E402
+from model.config import ModelConfig  # noqa: E402
+from model.crop import crop_box, crop_image, to_image  # noqa: E402
+from model.data import keypoint_targets  # noqa: E402
+from model.nets import normalize  # noqa: E402
+from model.online import Backgrounds, SheetRenderer, sheet_poses, stable_rotations  # noqa: E402
+from model.predict import Detection, Prediction, estimate, load_pose_nets, read_run  # noqa: E402
 
 SHARES = ((0.0, 0.0), (0.0, 0.1), (0.1, np.inf))  # neighbour share groups: [lo, hi), (0, 0] = none
 
@@ -86,10 +104,67 @@ def rows(out: Path, method: str) -> dict[int, list[tuple]]:
     return res
 
 
+@torch.no_grad()
+def render_rows(out: Path, obj_id: int, n: int, seed: int = 0) -> list[tuple]:
+    """(rest, ADD(-S) mm, rotation error deg, median keypoint error px) of n clean online
+    crops per resting pose, posed by the run's network for object obj_id (see the module
+    docstring)."""
+    data, run = out / "builtin", out / "run"
+    meta, _ = read_run(run, [obj_id])
+    oc = ModelConfig(**meta["config"]).data.online.model_copy(update={"backgrounds": ["textures"]})
+    if oc.rotation != "stable":
+        raise SystemExit(f"{run / 'run.json'}: data.online.rotation is {oc.rotation!r}: the run has no resting poses")
+    mdir = bop.models_dir(data)
+    info = bop.read_models_info(mdir / "models_info.json")[obj_id]
+    pn = load_pose_nets(run, [obj_id])[obj_id]
+    mesh = bop.load_model(bop.model_path(mdir, obj_id))
+    pn.hull = hull_points(np.asarray(mesh.vertices, np.float64))
+    pts = np.asarray(bop.load_model(bop.model_path(bop.models_dir(data, eval_models=True), obj_id)).vertices, np.float64)
+    syms = symmetry_transforms(info)[0]
+    canon = syms if oc.symmetry == "canonical" and info.is_symmetric else None
+    ren = SheetRenderer(bop.model_path(mdir, obj_id), pn.diameter, oc, canon)
+    rng = np.random.default_rng(seed)
+    bgs, S, res = Backgrounds(True, [], rng), pn.crop_size, []
+    sigma_o = SIGMA_O if pn.sigma_o is None else pn.sigma_o  # as model predict
+    try:
+        rests = ren.rests[0]
+        for k in range(len(rests)):
+            done = 0
+            while done < n:
+                rot = stable_rotations(rng, 48, rests[k:k + 1], np.ones(1), oc.elevation)
+                R, t = sheet_poses(rng, oc, ren.extent, rot, symmetries=canon)
+                sheet = ren.render_poses(rng, R, t) if len(R) else None
+                for i in range(len(R)):
+                    if done == n:
+                        break
+                    box = crop_box(sheet.boxes[i], pn.box_scale)
+                    rgba = crop_image(sheet.rgba, box, S).astype(np.float32)
+                    a = rgba[..., 3:] / 255.0
+                    rgb = np.clip(rgba[..., :3] + (1 - a) * bgs.patch(rng, S), 0, 255).round().astype(np.uint8)
+                    x = normalize(torch.from_numpy(rgb[None]).permute(0, 3, 1, 2).float().div(255))
+                    o = pn.net(x)
+                    kp = to_image(o["keypoints"][0].numpy().astype(np.float64), box, S)
+                    sig = o["log_sigma"][0].exp().numpy().astype(np.float64)
+                    kp_gt = to_image(keypoint_targets(R[i], t[i], sheet.K, pn.diameter, box, S), box, S)
+                    kp_err = float(np.median(np.linalg.norm(kp - kp_gt, axis=-1)))
+                    det = Detection(obj_id, tuple(float(v) for v in sheet.boxes[i]), None)
+                    est = estimate(Prediction(det, kp, sig), pn, sheet.K, sigma_o, image_size=(oc.width, oc.height))
+                    done += 1
+                    if est is None:
+                        res.append((k, np.nan, np.nan, kp_err))
+                        continue
+                    err = float(add_or_adds(est[0], est[1], R[i], t[i], pts, info.is_symmetric))
+                    res.append((k, err, float(rotation_error(est[0][None], R[i] @ syms).min()), kp_err))
+    finally:
+        ren.close()
+    return res
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--learning-out", type=Path, default=REPO / "out" / "learning")
     ap.add_argument("--method", default="prima6drgb")
+    ap.add_argument("--renders", type=int, default=0, help="clean online crops per resting pose (0: none)")
     a = ap.parse_args()
     info = bop.read_models_info(bop.models_dir(a.learning_out / "builtin") / "models_info.json")
     print(f"{'object':>6} {'group':<22} {'n':>4} {'placed':>6} {'ADD(-S) mm':>10} {'<0.1d':>6} "
@@ -107,6 +182,20 @@ def main() -> None:
             print(f"{o:>6} {name:<22} {m.sum():>4} {n_place:>6} {np.nanmedian(err[m]):>10.1f} "
                   f"{np.mean(err[m] < 0.1 * info[o].diameter):>6.2f} {np.nanmedian(rot[m]):>7.0f} "
                   f"{np.mean(rot[m] > 150):>5.2f}")
+    if a.renders <= 0:
+        return
+    print(f"\nThe same network on {a.renders} clean online renders per resting pose (no jitter, no augmentation):")
+    print(f"{'object':>6} {'group':<22} {'n':>4} {'ADD(-S) mm':>10} {'<0.1d':>6} {'rot deg':>7} {'>150':>5} "
+          f"{'kp px':>6}")
+    _, ids = read_run(a.learning_out / "run")
+    for o in ids:
+        r = np.array(render_rows(a.learning_out, o, a.renders), float)
+        for k in np.unique(r[:, 0]).astype(int):
+            m = r[:, 0] == k
+            err, rot, kp = r[m, 1], r[m, 2], r[m, 3]
+            print(f"{o:>6} {'rest ' + str(k):<22} {m.sum():>4} {np.nanmedian(err):>10.1f} "
+                  f"{np.mean(err < 0.1 * info[o].diameter):>6.2f} {np.nanmedian(rot):>7.0f} "
+                  f"{np.mean(rot > 150):>5.2f} {np.median(kp):>6.1f}")
 
 
 if __name__ == "__main__":
