@@ -166,6 +166,10 @@ def main() -> None:
     ap.add_argument("--method", default="prima6drgb")
     ap.add_argument("--renders", type=int, default=0, help="clean online crops per resting pose (0: none)")
     a = ap.parse_args()
+    results = a.learning_out / "results" / f"{a.method}_builtin-test.csv"
+    for need in (a.learning_out / "builtin", a.learning_out / "run" / "run.json", results):
+        if not need.exists():
+            raise SystemExit(f"{need}: not found (--learning-out must be a finished benchmarks/learning.py run)")
     info = bop.read_models_info(bop.models_dir(a.learning_out / "builtin") / "models_info.json")
     print(f"{'object':>6} {'group':<22} {'n':>4} {'placed':>6} {'ADD(-S) mm':>10} {'<0.1d':>6} "
           f"{'rot deg':>7} {'>150':>5}")
