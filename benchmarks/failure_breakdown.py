@@ -24,8 +24,9 @@ deg.
 With ``--renders N`` it then asks whether the same views fail in the training distribution:
 per object and resting pose, the run's trained network on N clean crops that the online
 source renders of that rest (``model.online``: the run's ``data.online`` camera, distances
-and elevations, procedural backgrounds, the GT box, no jitter, no augmentation), posed as
-``model predict`` poses (Algorithm 1 at the calibrated sigma_o, PnP, the box fit). It prints
+and elevations, a procedural background per sheet, no jitter, no augmentation), posed as
+``model predict`` poses (``model.predict.infer`` on the GT boxes, then Algorithm 1 at the calibrated sigma_o,
+PnP, the box fit). It prints
 the same error columns and the median keypoint error (image px). A rest that fails there
 too is ambiguous or under-learnt; one that fails only on the scans is a rendering gap.
 Nothing is written.
@@ -38,7 +39,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import torch
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -46,15 +46,12 @@ sys.path.insert(0, str(REPO))
 from datagen.sampler import stable_poses  # noqa: E402
 from evaluation import bop  # noqa: E402
 from evaluation.calibration import estimate_errors  # noqa: E402
-from evaluation.errors import add_or_adds, hull_points, rotation_error  # noqa: E402
-from evaluation.geometry.primitive import SIGMA_O  # noqa: E402
+from evaluation.errors import add_or_adds, hull_points, project, rotation_error, transform  # noqa: E402
+from evaluation.geometry.primitive import SIGMA_O, keypoints_3d  # noqa: E402
 from evaluation.geometry.symmetry import symmetry_transforms  # noqa: E402
 from model.config import ModelConfig  # noqa: E402
-from model.crop import crop_box, crop_image, to_image  # noqa: E402
-from model.data import keypoint_targets  # noqa: E402
-from model.nets import normalize  # noqa: E402
 from model.online import Backgrounds, SheetRenderer, sheet_poses, stable_rotations  # noqa: E402
-from model.predict import Detection, Prediction, estimate, load_pose_nets, read_run  # noqa: E402
+from model.predict import Detection, estimate, infer, load_pose_nets, read_run  # noqa: E402
 
 SHARES = ((0.0, 0.0), (0.0, 0.1), (0.1, np.inf))  # neighbour share groups: [lo, hi), (0, 0] = none
 
@@ -104,7 +101,6 @@ def rows(out: Path, method: str) -> dict[int, list[tuple]]:
     return res
 
 
-@torch.no_grad()
 def render_rows(out: Path, obj_id: int, n: int, seed: int = 0) -> list[tuple]:
     """(rest, ADD(-S) mm, rotation error deg, median keypoint error px) of n clean online
     crops per resting pose, posed by the run's network for object obj_id (see the module
@@ -124,7 +120,8 @@ def render_rows(out: Path, obj_id: int, n: int, seed: int = 0) -> list[tuple]:
     canon = syms if oc.symmetry == "canonical" and info.is_symmetric else None
     ren = SheetRenderer(bop.model_path(mdir, obj_id), pn.diameter, oc, canon)
     rng = np.random.default_rng(seed)
-    bgs, S, res = Backgrounds(True, [], rng), pn.crop_size, []
+    bgs, res = Backgrounds(True, [], rng), []
+    kp_model = keypoints_3d(pn.diameter).reshape(-1, 3)
     sigma_o = SIGMA_O if pn.sigma_o is None else pn.sigma_o  # as model predict
     try:
         rests = ren.rests[0]
@@ -133,28 +130,25 @@ def render_rows(out: Path, obj_id: int, n: int, seed: int = 0) -> list[tuple]:
             while done < n:
                 rot = stable_rotations(rng, 48, rests[k:k + 1], np.ones(1), oc.elevation)
                 R, t = sheet_poses(rng, oc, ren.extent, rot, symmetries=canon)
-                sheet = ren.render_poses(rng, R, t) if len(R) else None
-                for i in range(len(R)):
-                    if done == n:
-                        break
-                    box = crop_box(sheet.boxes[i], pn.box_scale)
-                    rgba = crop_image(sheet.rgba, box, S).astype(np.float32)
-                    a = rgba[..., 3:] / 255.0
-                    rgb = np.clip(rgba[..., :3] + (1 - a) * bgs.patch(rng, S), 0, 255).round().astype(np.uint8)
-                    x = normalize(torch.from_numpy(rgb[None]).permute(0, 3, 1, 2).float().div(255))
-                    o = pn.net(x)
-                    kp = to_image(o["keypoints"][0].numpy().astype(np.float64), box, S)
-                    sig = o["log_sigma"][0].exp().numpy().astype(np.float64)
-                    kp_gt = to_image(keypoint_targets(R[i], t[i], sheet.K, pn.diameter, box, S), box, S)
-                    kp_err = float(np.median(np.linalg.norm(kp - kp_gt, axis=-1)))
-                    det = Detection(obj_id, tuple(float(v) for v in sheet.boxes[i]), None)
-                    est = estimate(Prediction(det, kp, sig), pn, sheet.K, sigma_o, image_size=(oc.width, oc.height))
-                    done += 1
+                R, t = R[:n - done], t[:n - done]
+                if not len(R):
+                    continue
+                sheet = ren.render_poses(rng, R, t)
+                # the sheet on one background, then cropped and run as model predict does
+                bg = bgs.patch(rng, max(oc.width, oc.height))[:oc.height, :oc.width].astype(np.float32)
+                a = sheet.rgba[..., 3:] / 255.0
+                rgb = np.clip(sheet.rgba[..., :3] + (1 - a) * bg, 0, 255).round().astype(np.uint8)
+                dets = [Detection(obj_id, tuple(float(v) for v in b), None) for b in sheet.boxes]
+                for i, pred in enumerate(infer({obj_id: pn}, rgb, dets)):
+                    kp_gt = project(transform(R[i], t[i], kp_model), sheet.K).reshape(3, -1, 2)
+                    kp_err = float(np.median(np.linalg.norm(pred.keypoints - kp_gt, axis=-1)))
+                    est = estimate(pred, pn, sheet.K, sigma_o, image_size=(oc.width, oc.height))
                     if est is None:
                         res.append((k, np.nan, np.nan, kp_err))
                         continue
                     err = float(add_or_adds(est[0], est[1], R[i], t[i], pts, info.is_symmetric))
                     res.append((k, err, float(rotation_error(est[0][None], R[i] @ syms).min()), kp_err))
+                done += len(R)
     finally:
         ren.close()
     return res
