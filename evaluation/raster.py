@@ -208,6 +208,34 @@ class RendererBase:
         x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
         return (x0, y0, x1, y1) if x0 < x1 and y0 < y1 else None
 
+    def _rects(self, items: list, K: np.ndarray) -> list[Rect | None]:
+        """:meth:`_rect` of each ``(mesh, R, t)`` item; batched over the items of each hull
+        size that lie wholly in front of the near plane, the others one by one."""
+        rects: list[Rect | None] = [None] * len(items)
+        groups: dict[int, list[int]] = {}
+        for i, (m, _, _) in enumerate(items):
+            groups.setdefault(len(m.hull), []).append(i)
+        n, W, H = self.clip_near, self.width, self.height
+        for idx in groups.values():
+            pts = (np.stack([items[i][0].hull for i in idx]) @ np.stack([items[i][1] for i in idx]).transpose(0, 2, 1)
+                   + np.stack([items[i][2] for i in idx])[:, None])
+            z = pts[..., 2]
+            zmin, zmax = z.min(1), z.max(1)
+            u = (K[0, 0] * pts[..., 0] + K[0, 1] * pts[..., 1]) / z + K[0, 2]
+            v = K[1, 1] * pts[..., 1] / z + K[1, 2]
+            x0 = np.maximum(np.floor(np.clip(u.min(1), -2.0, W + 2.0)) - 1, 0)
+            x1 = np.minimum(np.ceil(np.clip(u.max(1), -2.0, W + 2.0)) + 1, W)
+            y0 = np.maximum(np.floor(np.clip(v.min(1), -2.0, H + 2.0)) - 1, 0)
+            y1 = np.minimum(np.ceil(np.clip(v.max(1), -2.0, H + 2.0)) + 1, H)
+            for j, i in enumerate(idx):
+                if zmax[j] < n or zmin[j] > self.clip_far:
+                    continue  # wholly clipped
+                if zmin[j] < n:
+                    rects[i] = self._rect(*items[i], K)
+                elif x0[j] < x1[j] and y0[j] < y1[j]:
+                    rects[i] = (int(x0[j]), int(y0[j]), int(x1[j]), int(y1[j]))
+        return rects
+
     def _prepare(self, objects: Sequence, K) -> tuple[np.ndarray, list]:
         """Checked K and [(mesh, R, t), ...]; raises KeyError / ValueError."""
         K = self._check_K(K)
@@ -323,7 +351,7 @@ class RendererBase:
             depth_v, inst_v = self._draw(items, K, (0, 0, W, H), want_inst=True)
             return np.ascontiguousarray(depth_v), np.ascontiguousarray(inst_v)
         depth, inst = np.zeros((H, W), np.float32), np.full((H, W), -1, np.int32)
-        rects = [self._rect(m, R, t, K) for m, R, t in items]
+        rects = self._rects(items, K)
         if all(r is None for r in rects):
             return depth, inst
         pairs = zip(items, rects, strict=True)

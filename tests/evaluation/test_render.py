@@ -175,6 +175,28 @@ def test_instances_nearer_surface_owns_overlap(renderer):
     assert np.array_equal(full[0], depth) and np.array_equal(full[1], inst)
 
 
+
+def test_instances_in_their_rectangles_are_the_full_frame_render(renderer):
+    """render_instances draws only inside the objects' candidate rectangles (batched per
+    hull size, one by one where a hull crosses the near plane): random scenes of several
+    objects, some partly outside the image, behind the camera or cut by the near plane,
+    give the full frame's depth and ownership exactly."""
+    rng = np.random.default_rng(11)
+    kinds = {"outside": 0, "near": 0, "behind": 0}
+    for _ in range(40):
+        objs = []
+        for _ in range(int(rng.integers(1, 7))):
+            t = np.array([*rng.uniform(-250, 250, 2), rng.uniform(-150, 900)])
+            objs.append((int(rng.choice([BOX, SQUARE])), rot(rng.normal(size=3), rng.uniform(0, 180)), t))
+            kinds["near"] += bool(abs(t[2] - renderer.clip_near) < 20)  # the box reaches 22 mm from its centre
+            kinds["behind"] += bool(t[2] < -40)
+            u, v = (K0 @ t)[:2] / t[2]
+            kinds["outside"] += bool(t[2] > 100 and not (0 <= u < renderer.width and 0 <= v < renderer.height))
+        got = renderer.render_instances(objs, K0)
+        full = renderer.render_instances(objs, K0, roi=False)
+        assert np.array_equal(got[0], full[0]) and np.array_equal(got[1], full[1])
+    assert min(kinds.values()) >= 3, kinds
+
 def test_reuse_gives_the_same_results_as_a_fresh_renderer(backend, renderer):
     rng = np.random.default_rng(3)
     poses = [
