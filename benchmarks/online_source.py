@@ -1,17 +1,25 @@
 """Does the on-the-fly crop source keep up with training? (``data.source: online``)
 
-    python benchmarks/online_source.py [--config configs/model/cpu.yaml] [--objects 10,5]
-                                       [--repeats 3] [--out benchmarks/results/online_source.json]
+    python benchmarks/online_source.py [--config configs/model/cpu.yaml] [--obj-ids 10,5]
+                                       [--sheets-per-render 1,4] [--repeats 3]
+                                       [--out benchmarks/results/online_source.json]
 
-Per object, in one run on a quiet machine (nothing else heavy running):
+In one run on a quiet machine (nothing else heavy running), ``--repeats`` rounds, each
+measuring, per object and per ``--sheets-per-render`` value:
 
-1. Source: crops per second of :class:`model.online.OnlineCrops` delivered by a DataLoader
-   with one worker process (``data.workers: 1``), batches of the config's size, after the
-   worker's start-up; the median of ``--repeats`` runs of 12 batches.
-2. Consumer: crops per second one training step of the config consumes (forward,
-   backward, Adam; the batch already in memory, 2 torch threads); the median of
-   ``--repeats`` runs of 6 steps after 2 warm-up steps.
-3. The ratio source / consumer (the issue's bar: >= 5).
+1. Consumer: crops per second one training step of the config consumes (forward,
+   backward, Adam; the batch already in memory, 2 torch threads): 6 steps (2 warm-up
+   steps before the first round).
+2. Source, right after, for the object at the ``--sheets-per-render`` value
+   (``data.online.sheets_per_render``; 1, one pyrender call per sheet, is the baseline;
+   default: the config's value): crops per second of :class:`model.online.OnlineCrops`
+   delivered by a DataLoader with one worker process (``data.workers: 1``), batches of the
+   config's size, 12 batches after the worker's start-up and first batch (a new worker
+   every round, so that no idle worker renders ahead while the consumer is timed).
+3. The ratio of the two (the issue's bar: >= 5).
+
+Reported: the medians over the rounds. This machine's speed drifts by up to 1.5x within
+minutes; a round's ratio compares figures taken seconds apart.
 
 The background source is ``textures`` (no dataset is needed); the built-in objects'
 models are used.
@@ -41,25 +49,24 @@ from model.online import OnlineCrops  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 
 
-def source_rate(obj_id: int, cfg, repeats: int) -> list[float]:
-    """Crops/s from one worker process, one figure per repeat."""
+def source_rate(obj_id: int, cfg, sheets: int) -> float:
+    """Crops/s from a new worker process, after its start-up."""
     data = cfg.data.model_copy(update={"workers": 1, "online": cfg.data.online.model_copy(
-        update={"backgrounds": ["textures"]})})
+        update={"backgrounds": ["textures"], "sheets_per_render": sheets})})
     crops = OnlineCrops(sets.builtin_root(), "train_pbr", obj_id, data, seed=0)
     it = iter(DataLoader(crops, batch_size=cfg.train.batch_size, num_workers=1, prefetch_factor=2))
-    next(it)  # worker start-up, first sheet
-    rates = []
-    for _ in range(repeats):
-        t0, n = time.perf_counter(), 0
-        for _ in range(12):
-            n += len(next(it)["crop"])
-        rates.append(n / (time.perf_counter() - t0))
+    next(it)  # worker start-up, first sheets
+    t0, n = time.perf_counter(), 0
+    for _ in range(12):
+        n += len(next(it)["crop"])
+    rate = n / (time.perf_counter() - t0)
     del it
-    return rates
+    return rate
 
 
-def consumer_rate(cfg, repeats: int) -> list[float]:
-    """Crops/s of training steps of the config's network, batch in memory."""
+def consumer(cfg):
+    """A function timing 6 training steps of the config's network (batch in memory):
+    crops/s."""
     torch.set_num_threads(2)
     torch.manual_seed(0)
     nc, tc = cfg.net, cfg.train
@@ -79,35 +86,47 @@ def consumer_rate(cfg, repeats: int) -> list[float]:
 
     for _ in range(2):
         step()
-    rates = []
-    for _ in range(repeats):
+
+    def rate() -> float:
         t0 = time.perf_counter()
         for _ in range(6):
             step()
-        rates.append(6 * B / (time.perf_counter() - t0))
-    return rates
+        return 6 * B / (time.perf_counter() - t0)
+
+    return rate
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--config", type=Path, default=REPO / "configs" / "model" / "cpu.yaml")
     ap.add_argument("--obj-ids", default="10,5")
+    ap.add_argument("--sheets-per-render", default=None, help="comma-separated; default: the config's")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "online_source.json")
     a = ap.parse_args()
     cfg = load_config(a.config)
-    consumer = consumer_rate(cfg, a.repeats)
-    rows = []
+    sheets = [cfg.data.online.sheets_per_render] if a.sheets_per_render is None else \
+        [int(v) for v in a.sheets_per_render.split(",")]
+    objs = [int(v) for v in a.obj_ids.split(",")]
     print(f"config {a.config.name}: batch {cfg.train.batch_size}, width {cfg.net.width}, "
           f"camera {cfg.data.online.width}x{cfg.data.online.height} fx {cfg.data.online.fx}, "
-          f"distance {list(cfg.data.online.distance)} mm, supersample {cfg.data.online.supersample}; {os.cpu_count()} CPUs")
-    print(f"{'object':>6} {'source crops/s':>15} {'training crops/s':>17} {'ratio':>6}")
-    for o in (int(v) for v in a.obj_ids.split(",")):
-        src = source_rate(o, cfg, a.repeats)
-        s, c = statistics.median(src), statistics.median(consumer)
-        rows.append({"obj_id": o, "source_crops_per_s": src, "training_crops_per_s": consumer,
-                     "ratio_of_medians": s / c})
-        print(f"{o:>6} {s:>15.0f} {c:>17.0f} {s / c:>6.1f}")
+          f"distance {list(cfg.data.online.distance)} mm, supersample {cfg.data.online.supersample}; "
+          f"{os.cpu_count()} CPUs; {a.repeats} rounds")
+    train = consumer(cfg)
+    runs: dict = {(o, n): ([], []) for o in objs for n in sheets}
+    for r in range(a.repeats):
+        for (o, n), (src, con) in runs.items():
+            con.append(train())
+            src.append(source_rate(o, cfg, n))
+        print(f"round {r + 1}: object/sheets per render: source / training crops/s " +
+              ", ".join(f"{o}/{n}: {src[-1]:.0f} / {con[-1]:.0f}" for (o, n), (src, con) in runs.items()), flush=True)
+    rows = []
+    print(f"{'object':>6} {'sheets/render':>13} {'source crops/s':>15} {'training crops/s':>17} {'ratio':>6}")
+    for (o, n), (src, con) in runs.items():
+        ratio = statistics.median(s_ / c_ for s_, c_ in zip(src, con, strict=True))
+        rows.append({"obj_id": o, "sheets_per_render": n, "source_crops_per_s": src,
+                     "training_crops_per_s": con, "median_ratio": ratio})
+        print(f"{o:>6} {n:>13} {statistics.median(src):>15.0f} {statistics.median(con):>17.0f} {ratio:>6.1f}")
     a.out.parent.mkdir(parents=True, exist_ok=True)
     write_text(a.out, json.dumps({"config": str(a.config), "cpus": os.cpu_count(), "rows": rows}, indent=1) + "\n")
     print(f"wrote {a.out}")

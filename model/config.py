@@ -51,6 +51,10 @@ class OnlineConfig(StrictConfig):
     # Antialiasing: the sheet is drawn at this factor of width and height (one sample per
     # pixel) and box-filtered down; 1 = none. (Four samples per pixel at 2, as 4x MSAA.)
     supersample: int = Field(2, ge=1, le=4)
+    # Sheets drawn in one pyrender call, side by side in its framebuffer (each the image of
+    # the camera above, placed by the vertex shader): they share lights and 3 materials,
+    # and pyrender's fixed cost per call (model.online, benchmarks/online_source.py)
+    sheets_per_render: int = Field(4, ge=1, le=16)
     # Neighbours: the probability per instance of another object of the dataset (uniform
     # rotation) placed by its crop but never over the instance (model.online.distractor_poses)
     distractors: float = Field(0.0, ge=0, le=1)

@@ -2,7 +2,7 @@
 random pose of the object under random lights and materials on a random background, with
 exact primitive and keypoint targets of the same pose; nothing is written to disk.
 
-Route, one *sheet* per render call:
+Route, ``data.online.sheets_per_render`` *sheets* per render call:
 
 - The camera of ``data.online`` (width, height, fx, principal point at the centre) sees
   up to a dozen instances of the object. Each instance has its own rotation (uniform on
@@ -10,16 +10,20 @@ Route, one *sheet* per render call:
   (``data.online.distance``), placed by dart throwing so that no two instances' image
   footprints (object and primitive, projected, plus a margin) overlap.
 - pyrender (headless on EGL; Mesa's llvmpipe without a GPU) renders the RGBA of the
-  sheet: metallic-roughness materials drawn from ``data.online.materials`` (as ``datagen
+  sheets: metallic-roughness materials drawn from ``data.online.materials`` (as ``datagen
   render``'s parts), 1-3 directional lights of random direction and intensity, ambient
   light, transparent background, antialiased by supersampling (``data.online.supersample``:
-  drawn at s x the resolution, one sample per pixel, and box-filtered down).
+  drawn at s x the resolution, one sample per pixel, and box-filtered down). The sheets of
+  one call lie side by side in its framebuffer, each placed and clipped by an edited
+  vertex shader (:data:`_VERT_EDITS`), so each is the camera's image of its own poses, as
+  if drawn alone; they share the lights and the 3 materials (instance k of every sheet has
+  material k mod 3) and pyrender's fixed cost per call.
 - Optionally (``data.online.distractors``), other objects of the dataset are drawn as
   neighbours in the instances' crops, beside or wholly behind them
   (:func:`distractor_poses`): in the RGBA only, never over an instance.
 - The rasterizer of ``datagen render``'s labels (:class:`datagen.labels.Labeler`,
-  :mod:`evaluation.raster`) renders the x/y/z primitives of all instances, one call per
-  axis; each instance's targets are its own labels only.
+  :mod:`evaluation.raster`) renders the x/y/z primitives of a sheet's instances, one call
+  per axis; each instance's targets are its own labels only.
 - Each instance is then cropped as :class:`model.data.CropDataset` crops a dataset
   instance: :func:`model.crop.crop_box` around its box (the bbox of its projected model,
   which is its visible box: nothing occludes it) with the shift and zoom jitter, bilinear
@@ -28,8 +32,10 @@ Route, one *sheet* per render call:
   object stand for occluders).
 
 So a crop has the real camera's off-axis perspective and resolution, and batching the
-instances of a sheet amortizes pyrender's fixed cost per call (measured in
-``benchmarks/README.md``).
+instances of sheets amortizes pyrender's fixed cost per call. :class:`OnlineCrops` draws
+the next sheets before it crops the current ones: llvmpipe rasterizes them in its own
+threads meanwhile (:meth:`SheetRenderer.start`, :meth:`SheetRenderer.finish`). The rates
+are ``benchmarks/online_source.py``'s (docs/model.md).
 """
 
 from __future__ import annotations
@@ -127,7 +133,8 @@ class Sheet:
         R: (n, 3, 3) model-to-camera rotations.
         t: (n, 3) model-to-camera translations, mm.
         K: (3, 3) intrinsic matrix, px.
-        rgba: (H, W, 4) uint8 image, colour premultiplied by alpha, alpha 0 off the objects.
+        rgba: (H, W, 4) uint8 image, colour premultiplied by alpha, alpha 0 off the objects
+            (None until :meth:`SheetRenderer.finish`).
         prim_labels: (3 axes, H, W) int32 primitive labels: 2 i on instance i's cube,
             2 i + 1 on its bar, -1 elsewhere.
         boxes: (n, 4) int (x, y, w, h), the bbox of each projected model (BOP bbox_obj).
@@ -138,7 +145,7 @@ class Sheet:
     R: np.ndarray
     t: np.ndarray
     K: np.ndarray
-    rgba: np.ndarray
+    rgba: np.ndarray | None
     prim_labels: np.ndarray
     boxes: np.ndarray  # (n, 4) int (x, y, w, h): bbox of the projected model (BOP bbox_obj)
     distractors: int = 0
@@ -188,19 +195,16 @@ def sheet_poses(rng: np.random.Generator, cfg: OnlineConfig, extent: np.ndarray,
     ts = z[:, None] * (uv1 @ Kinv.T)
     if symmetries is not None:
         Rs = canonical_rotations(Rs, symmetries, ts)
-    keep, taken = [], []
-    for k in range(tries):
-        if (extent @ Rs[k][2] + ts[k][2]).min() < NEAR:  # partly behind the near plane
+    fp = _footprint(extent, Rs, ts, K)  # (tries, 4)
+    g = margin * (fp[:, 2:] - fp[:, :2])
+    fp = np.concatenate([fp[:, :2] - g, fp[:, 2:] + g], 1)
+    ok = ((extent @ Rs[:, 2, :, None])[..., 0] + ts[:, 2:]).min(1) >= NEAR  # not behind the near plane
+    ok &= (fp[:, 0] >= 0) & (fp[:, 1] >= 0) & (fp[:, 2] <= cfg.width) & (fp[:, 3] <= cfg.height)
+    keep: list[int] = []
+    for k in np.flatnonzero(ok):  # greedy, in candidate order
+        if keep and _overlaps(fp[k], fp[keep]).any():
             continue
-        fp = _footprint(extent, Rs[k], ts[k], K)
-        g = margin * (fp[2:] - fp[:2])
-        fp = np.concatenate([fp[:2] - g, fp[2:] + g])
-        if fp[0] < 0 or fp[1] < 0 or fp[2] > cfg.width or fp[3] > cfg.height:
-            continue
-        if taken and _overlaps(fp, np.array(taken)).any():
-            continue
-        taken.append(fp)
-        keep.append(k)
+        keep.append(int(k))
     return Rs[keep].reshape(-1, 3, 3), ts[keep].reshape(-1, 3)
 
 
@@ -304,9 +308,65 @@ def _gl_arrays(pyrender, tm) -> tuple[dict, bool]:
             "color_0": proto.color_0 if has else None}, has
 
 
+#: Edits of pyrender's mesh shaders for sheets (:func:`_sheet_shader`): (old, new, count).
+_VERT_EDITS = (
+    # the bottom row of a sheet instance's pose carries its sheet's place in the framebuffer
+    # (:func:`_grid`); the pose is the rest, rigid
+    ("void main()\n{\n", "void main()\n{\n    vec4 sheet = vec4(inst_m[0][3], inst_m[1][3], inst_m[2][3], inst_m[3][3]);\n"
+     "    mat4 inst = inst_m;\n    inst[0][3] = 0.0; inst[1][3] = 0.0; inst[2][3] = 0.0; inst[3][3] = 1.0;\n", 1),
+    ("M * inst_m", "M * inst", 3),
+    # drawn as sheet (0, 0), clipped to it, then moved to its own place: each sheet is the
+    # image of the camera with its own principal point, as if rendered alone
+    ("    gl_Position = P * V * M * inst * vec4(position, 1);\n",
+     "    gl_Position = P * V * M * inst * vec4(position, 1);\n"
+     "    gl_ClipDistance[0] = gl_Position.w + gl_Position.x;\n"
+     "    gl_ClipDistance[1] = (sheet.z - 1.0) * gl_Position.w - gl_Position.x;\n"
+     "    gl_ClipDistance[2] = gl_Position.w - gl_Position.y;\n"
+     "    gl_ClipDistance[3] = gl_Position.y - (1.0 - sheet.w) * gl_Position.w;\n"
+     "    gl_Position.xy += sheet.xy * gl_Position.w;\n", 1),
+    ("void main()", "out float gl_ClipDistance[4];\nvoid main()", 1),
+)
+#: pyrender's mesh.frag loops over point and spot lights even when there are none (the
+#: sheets have directional lights only): on llvmpipe the empty loops cost as much as the
+#: shading (obj 10: 7.2 -> 4.4 ms of raster per sheet without them)
+_FRAG_CUT = ("    for (int i = 0; i < n_point_lights; i++) {", "    color.xyz += base_color.xyz * ambient_light;")
+
+
+def _sheet_shader(text: str, name: str) -> str:
+    """pyrender's mesh shader source (defines applied) edited for sheets; a pyrender whose
+    shaders differ from the locked 0.1.45's fails here, not with a wrong image."""
+    if name == "mesh.vert":
+        for old, new, count in _VERT_EDITS:
+            if text.count(old) != count:
+                raise RuntimeError(f"pyrender's mesh.vert: expected {count} x {old!r} (not pyrender 0.1.45?)")
+            text = text.replace(old, new)
+    elif name == "mesh.frag":
+        a, b = (text.find(m) for m in _FRAG_CUT)
+        if a < 0 or b < a:
+            raise RuntimeError("pyrender's mesh.frag: the point and spot light loops not found (not pyrender 0.1.45?)")
+        text = text[:a] + text[b:]
+    return text
+
+
+def _grid(n: int) -> tuple[int, int]:
+    """(columns, rows) of the framebuffer's grid of n sheets."""
+    cols = int(np.ceil(np.sqrt(n)))
+    return cols, int(np.ceil(n / cols))
+
+
+def _sheet_row(j: int, n: int) -> np.ndarray:
+    """(4,) the bottom row of sheet j's instance poses (of n sheets in one framebuffer):
+    its NDC offset (x, y) from sheet (0, 0) and the NDC size (2 / columns, 2 / rows) of one
+    sheet, read by the edited vertex shader (:data:`_VERT_EDITS`)."""
+    cols, rows = _grid(n)
+    return np.array([2.0 * (j % cols) / cols, -2.0 * (j // cols) / rows, 2.0 / cols, 2.0 / rows])
+
+
 def _offscreen_renderer(width: int, height: int):
-    """A pyrender ``OffscreenRenderer`` of (width, height) px with a ``render_rgba(scene)``
-    method: (height, width, 4) uint8, drawn with one sample per pixel, colour read back only.
+    """A pyrender ``OffscreenRenderer`` of (width, height) px with the sheet shaders
+    (:func:`_sheet_shader`) and two methods: ``draw(scene)`` issues the draw calls, and
+    ``read()`` returns the image, (height, width, 4) uint8, drawn with one sample per pixel,
+    colour read back only.
 
     pyrender 0.1.45 always draws 4x multisampled and reads the depth back too (then
     linearizes it). On Mesa's llvmpipe, the CPU GL, multisampling made a sheet's draw 3-4x
@@ -317,8 +377,41 @@ def _offscreen_renderer(width: int, height: int):
     """
     import pyrender
     from OpenGL import GL
+    from pyrender.shader_program import ShaderProgram, ShaderProgramCache
+
+    class SheetProgram(ShaderProgram):
+        def _load(self, shader_filename):
+            return _sheet_shader(super()._load(shader_filename), os.path.basename(shader_filename))
+
+    class Programs(ShaderProgramCache):
+        """pyrender's programs, but mesh.vert + mesh.frag built as :class:`SheetProgram`."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self._sheet: dict = {}
+
+        def get_program(self, vertex_shader, fragment_shader, geometry_shader=None, defines=None):
+            if (vertex_shader, fragment_shader, geometry_shader) != ("mesh.vert", "mesh.frag", None):
+                return super().get_program(vertex_shader, fragment_shader, geometry_shader, defines)
+            key = tuple(sorted((defines or {}).items()))
+            if key not in self._sheet:  # one context per renderer
+                self._sheet[key] = SheetProgram(os.path.join(self.shader_dir, vertex_shader),
+                                                os.path.join(self.shader_dir, fragment_shader), defines=defines)
+            return self._sheet[key]
+
+        def clear(self) -> None:
+            super().clear()
+            for program in self._sheet.values():
+                program.delete()
+            self._sheet = {}
 
     class Renderer(pyrender.Renderer):
+        defer = False  # skip the read-back at the end of render() (Offscreen.draw)
+
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, **kwargs)
+            self._program_cache = Programs()
+
         def _configure_main_framebuffer(self) -> None:
             dims = (self.viewport_width, self.viewport_height)
             if self._main_fb is not None and self._main_fb_dims != dims:
@@ -345,6 +438,8 @@ def _offscreen_renderer(width: int, height: int):
             self._main_fb_dims = (None, None)
 
         def _read_main_framebuffer(self, scene, flags):
+            if self.defer:
+                return None, None
             w, h = self._main_fb_dims
             GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb)
             buf = GL.glReadPixels(0, 0, w, h, GL.GL_RGBA, GL.GL_UNSIGNED_BYTE)
@@ -355,10 +450,21 @@ def _offscreen_renderer(width: int, height: int):
             super()._create()  # leaves the context current; its Renderer holds no GL object yet
             self._renderer = Renderer(self.viewport_width, self.viewport_height)
 
-        def render_rgba(self, scene) -> np.ndarray:
+        def draw(self, scene) -> None:
+            """Issue the scene's draw calls and flush: llvmpipe rasterizes in its own threads
+            meanwhile, until :meth:`read`."""
             self._platform.make_current()
-            flags = pyrender.RenderFlags.RGBA | pyrender.RenderFlags.OFFSCREEN
-            rgba, _ = self._renderer.render(scene, flags)
+            for k in range(4):  # the sheet clip planes (_VERT_EDITS)
+                GL.glEnable(GL.GL_CLIP_DISTANCE0 + k)
+            self._renderer.defer = True  # pyrender's own read-back, skipped
+            self._renderer.render(scene, pyrender.RenderFlags.RGBA | pyrender.RenderFlags.OFFSCREEN)
+            self._platform.make_uncurrent()
+
+        def read(self) -> np.ndarray:
+            """The drawn image, once drawn."""
+            self._platform.make_current()
+            self._renderer.defer = False
+            rgba, _ = self._renderer._read_main_framebuffer(None, None)
             self._platform.make_uncurrent()
             return rgba
 
@@ -386,11 +492,12 @@ class SheetRenderer:
         self.labeler = Labeler(cfg.width, cfg.height)
         self.labeler.add_primitive(0, diameter)
         self._pyrender = pyrender
-        ss = cfg.supersample
-        self.renderer = _offscreen_renderer(ss * cfg.width, ss * cfg.height)
+        ss, (cols, rows) = cfg.supersample, _grid(cfg.sheets_per_render)
+        # the framebuffer: a grid of sheets (each moved to its place by the vertex shader)
+        self.renderer = _offscreen_renderer(cols * ss * cfg.width, rows * ss * cfg.height)
         self.scene = pyrender.Scene(bg_color=[0.0, 0.0, 0.0, 0.0])
         # pixel x covers [x, x + 1) in both grids (GL's and the rasterizer's), so the
-        # supersampled image's camera is K scaled by s
+        # supersampled image's camera is K scaled by s (that of sheet (0, 0))
         Ks = np.diag([ss, ss, 1.0]) @ self.K
         cam = pyrender.IntrinsicsCamera(Ks[0, 0], Ks[1, 1], Ks[0, 2], Ks[1, 2], znear=NEAR, zfar=FAR)
         # pyrender's camera looks along its -z with y up: flipping y and z makes the world
@@ -417,17 +524,25 @@ class SheetRenderer:
             baseColorFactor=np.r_[colour, 1.0], metallicFactor=float(rng.uniform(*m.metallic)),
             roughnessFactor=float(rng.uniform(*m.roughness)))
 
-    def _set_scene(self, rng: np.random.Generator, R: np.ndarray, t: np.ndarray, distractors: list) -> None:
-        """Instances (in up to 3 material groups), lights, ambient and then the neighbours
-        (a material per model) of the next render."""
+    def _set_scene(self, rng: np.random.Generator, sheets: list) -> None:
+        """The instances of all sheets (in up to 3 material groups), lights, ambient and then
+        the neighbours (a material per model) of the next render; ``sheets`` as
+        :meth:`render_sheets`'s."""
         pr, c = self._pyrender, self.cfg
         for node in self._nodes + self._lights:
             self.scene.remove_node(node)
         self._nodes, self._lights = [], []
-        poses = make_T(R, t)
-        for g in range(min(len(R), 3)):
+        n = len(sheets)
+
+        def poses(R, t, j):
+            T = make_T(R, t).reshape(-1, 4, 4)
+            T[:, 3] = _sheet_row(j, n)
+            return T
+
+        inst = [poses(R, t, j) for j, (R, t, _) in enumerate(sheets)]
+        for g in range(min(max(len(T) for T in inst), 3)):  # instance k of each sheet: group k % 3
             prim = pr.Primitive(**self._arrays, material=self._material(rng, self.has_colours),
-                                mode=pr.constants.GLTF.TRIANGLES, poses=poses[g::3])
+                                mode=pr.constants.GLTF.TRIANGLES, poses=np.concatenate([T[g::3] for T in inst]))
             self._nodes.append(self.scene.add(pr.Mesh([prim])))
         for _ in range(int(rng.integers(c.lights[0], c.lights[1] + 1))):
             # a direction into the scene from the camera's side (camera frame: z forward);
@@ -443,45 +558,82 @@ class SheetRenderer:
             light = pr.DirectionalLight(color=tint, intensity=float(rng.uniform(*c.intensity)))
             self._lights.append(self.scene.add(light, pose=pose))
         self.scene.ambient_light = np.full(3, rng.uniform(*c.ambient))
-        for j in sorted({d[0] for d in distractors}):
-            dp = make_T([d[1] for d in distractors if d[0] == j], [d[2] for d in distractors if d[0] == j])
-            arrays, colours = self._d_arrays[j]
+        dis = [(d[0], poses(d[1], d[2], j)) for j, (_, _, ds) in enumerate(sheets) for d in ds]
+        for m in sorted({d[0] for d in dis}):
+            arrays, colours = self._d_arrays[m]
             prim = pr.Primitive(**arrays, material=self._material(rng, colours), mode=pr.constants.GLTF.TRIANGLES,
-                                poses=dp)
+                                poses=np.concatenate([T for k, T in dis if k == m]))
             self._nodes.append(self.scene.add(pr.Mesh([prim])))
 
-    def render(self, rng: np.random.Generator) -> Sheet:
-        """A new sheet of random poses (at least one instance).
+    def render(self, rng: np.random.Generator) -> list[Sheet]:
+        """``sheets_per_render`` new sheets of random poses (each at least one instance),
+        drawn in one pyrender call: :meth:`finish` of :meth:`start`.
 
         Raises:
             OnlineConfigError: the object never fits the image, or renders nothing, at
                 the configured distances.
         """
-        for _ in range(20):
-            rot = None
-            if self.rests is not None:
-                rot = stable_rotations(rng, TRIES, *self.rests, self.cfg.elevation)
-            R, t = sheet_poses(rng, self.cfg, self.extent, rot, symmetries=self.symmetries)
-            if len(R):
-                break
-        else:
+        return self.finish(self.start(rng))
+
+    def start(self, rng: np.random.Generator) -> list[Sheet]:
+        """:meth:`render`'s sheets, their colour still being drawn (in llvmpipe's threads):
+        :meth:`finish` reads it back. Do other work in between (the crops of the previous
+        sheets: :class:`OnlineCrops`), but no other draw of this renderer.
+
+        Raises:
+            OnlineConfigError: the object never fits the image at the configured distances.
+        """
+        sheets = []
+        for _ in range(self.cfg.sheets_per_render):
+            for _ in range(20):
+                rot = None
+                if self.rests is not None:
+                    rot = stable_rotations(rng, TRIES, *self.rests, self.cfg.elevation)
+                R, t = sheet_poses(rng, self.cfg, self.extent, rot, symmetries=self.symmetries)
+                if len(R):
+                    break
+            else:
+                raise OnlineConfigError(
+                    f"data.online.distance: the object (footprint radius {np.linalg.norm(self.extent, axis=1).max():.0f} "
+                    f"mm) does not fit a {self.cfg.width}x{self.cfg.height} image at {list(self.cfg.distance)} mm")
+            dis = []
+            if self.d_hulls:
+                zmax = transform(R, t, self.hull)[..., 2].max(-1)
+                dis = distractor_poses(rng, self.cfg, _footprint(self.hull, R, t, self.K), zmax, self.d_hulls)
+            sheets.append((R, t, dis))
+        return self._start(rng, sheets)
+
+    def finish(self, sheets: list[Sheet]) -> list[Sheet]:
+        """The sheets of :meth:`start`, with their colour (``rgba``) read back.
+
+        Raises:
+            OnlineConfigError: the object renders nothing at the configured distances.
+        """
+        c = self.cfg
+        if not any(sheet.rgba[..., 3].any() for sheet in self._read(sheets)):
             raise OnlineConfigError(
-                f"data.online.distance: the object (footprint radius {np.linalg.norm(self.extent, axis=1).max():.0f} "
-                f"mm) does not fit a {self.cfg.width}x{self.cfg.height} image at {list(self.cfg.distance)} mm")
-        dis = []
-        if self.d_hulls:
-            zmax = transform(R, t, self.hull)[..., 2].max(-1)
-            dis = distractor_poses(rng, self.cfg, _footprint(self.hull, R, t, self.K), zmax, self.d_hulls)
-        sheet = self.render_poses(rng, R, t, dis)
-        if not sheet.rgba[..., 3].any():
-            raise OnlineConfigError(
-                f"data.online.distance: the object renders nothing at {list(self.cfg.distance)} mm "
-                f"(fx {self.cfg.fx} px; the far plane is at {FAR:.0f} mm)")
-        return sheet
+                f"data.online.distance: the object renders nothing at {list(c.distance)} mm "
+                f"(fx {c.fx} px; the far plane is at {FAR:.0f} mm)")
+        return sheets
+
+    def _read(self, sheets: list[Sheet]) -> list[Sheet]:
+        """Read back the drawn colour of :meth:`_start`'s sheets (their ``rgba``)."""
+        c = self.cfg
+        big = self.renderer.read()
+        if c.supersample > 1:  # an integer factor: INTER_AREA is the box filter
+            big = cv2.resize(big, (big.shape[1] // c.supersample, big.shape[0] // c.supersample),
+                             interpolation=cv2.INTER_AREA)
+        cols, _ = _grid(c.sheets_per_render)
+        W, H = c.width, c.height
+        for j, sheet in enumerate(sheets):
+            r, q = divmod(j, cols)
+            sheet.rgba = np.ascontiguousarray(big[r * H:(r + 1) * H, q * W:(q + 1) * W])
+        return sheets
 
     def render_poses(self, rng: np.random.Generator, R: np.ndarray, t: np.ndarray,
                      distractors: list[tuple[int, np.ndarray, np.ndarray]] = ()) -> Sheet:
-        """The sheet of given poses, under random materials and lights from ``rng``.
+        """The sheet of given poses, under random materials and lights from ``rng``
+        (:meth:`render_sheets` of one sheet).
 
         Args:
             rng: the random generator.
@@ -493,23 +645,48 @@ class SheetRenderer:
         Returns:
             The sheet.
         """
-        n = len(R)
-        self._set_scene(rng, R, t, list(distractors))
-        rgba = self.renderer.render_rgba(self.scene)
-        if self.cfg.supersample > 1:  # an integer factor: INTER_AREA is the box filter
-            rgba = cv2.resize(rgba, (self.cfg.width, self.cfg.height), interpolation=cv2.INTER_AREA)
-        labels = np.empty((3, self.cfg.height, self.cfg.width), np.int32)
+        return self.render_sheets(rng, [(R, t, list(distractors))])[0]
+
+    def render_sheets(self, rng: np.random.Generator, sheets: list) -> list[Sheet]:
+        """Sheets of given poses in one pyrender call, under materials and lights from
+        ``rng`` that they share.
+
+        Args:
+            rng: the random generator.
+            sheets: at most ``sheets_per_render`` of ``(R (n, 3, 3), t (n, 3) mm,
+                distractors)``: model-to-camera poses whose footprints do not overlap, and
+                neighbours ``[(model index, R, t), ...]`` (:func:`distractor_poses`), drawn
+                in the RGBA only; their materials are drawn from ``rng`` last.
+
+        Returns:
+            The sheets, each the camera's image of its own poses alone.
+        """
+        return self._read(self._start(rng, sheets))
+
+    def _start(self, rng: np.random.Generator, sheets: list) -> list[Sheet]:
+        """Draw ``sheets`` (as :meth:`render_sheets`'s) and, while llvmpipe rasterizes,
+        compute their primitive labels and boxes; ``rgba`` is None until :meth:`_read`."""
+        c = self.cfg
+        if not 0 < len(sheets) <= c.sheets_per_render:
+            raise ValueError(f"{len(sheets)} sheets for a renderer of {c.sheets_per_render}")
+        self._set_scene(rng, sheets)
+        self.renderer.draw(self.scene)
+        out = []
         base = PRIMITIVE_ID  # the primitive boxes of the Labeler's object 0
-        for a in range(3):
-            items = []
-            for k in range(n):
-                items += [(base, R[k], t[k]), (base + 1 + a, R[k], t[k])]
-            _, labels[a] = self.labeler.ren.render_instances(items, self.K)
-        # the pixels whose centres (x + 0.5, y + 0.5) the projected models span
-        fp = _footprint(self.hull, R, t, self.K).reshape(n, 4)
-        lo, hi = np.ceil(fp[:, :2] - 0.5).astype(int), np.floor(fp[:, 2:] - 0.5).astype(int)
-        boxes = np.concatenate([lo, np.maximum(hi - lo, 0)], 1)
-        return Sheet(R, t, self.K, np.ascontiguousarray(rgba), labels, boxes, len(distractors))
+        for R, t, dis in sheets:
+            n = len(R)
+            labels = np.empty((3, c.height, c.width), np.int32)
+            for a in range(3):
+                items = []
+                for k in range(n):
+                    items += [(base, R[k], t[k]), (base + 1 + a, R[k], t[k])]
+                _, labels[a] = self.labeler.ren.render_instances(items, self.K)
+            # the pixels whose centres (x + 0.5, y + 0.5) the projected models span
+            fp = _footprint(self.hull, R, t, self.K).reshape(n, 4)
+            lo, hi = np.ceil(fp[:, :2] - 0.5).astype(int), np.floor(fp[:, 2:] - 0.5).astype(int)
+            boxes = np.concatenate([lo, np.maximum(hi - lo, 0)], 1)
+            out.append(Sheet(R, t, self.K, None, labels, boxes, len(dis)))
+        return out
 
     def primitive_crops(self, sheet: Sheet, k: int, box: np.ndarray, size: int) -> np.ndarray:
         """``crop_image`` of instance k's three primitive images, computed on the image
@@ -534,9 +711,8 @@ class SheetRenderer:
         out = np.empty((3, size, size, 3), np.uint8)
         for a in range(3):
             lab = sheet.prim_labels[a, y0:y1, x0:x1]
-            im = np.zeros((*lab.shape, 3), np.uint8)
-            im[lab == 2 * k] = P.CUBE_COLOR
-            im[lab == 2 * k + 1] = P.COLORS[a]
+            cube, bar = (lab == 2 * k).view(np.uint8), (lab == 2 * k + 1).view(np.uint8)  # disjoint 0/1
+            im = cv2.merge([cube * P.CUBE_COLOR[c] + bar * P.COLORS[a][c] for c in range(3)])
             out[a] = crop_image(im, sub, size)
         return out
 
@@ -629,11 +805,15 @@ class OnlineCrops(IterableDataset):
         augment = load_augmenter(self.cfg.augment)
         count = 0
         try:
+            pending = ren.start(rng)
             while True:
-                sheet = ren.render(rng)
-                for k in range(len(sheet.R)):
-                    yield self._item(ren, sheet, k, rng, bgs, augment, count)
-                    count += 1
+                # the next sheets are drawn (in llvmpipe's threads) while these are cropped
+                sheets = ren.finish(pending)
+                pending = ren.start(rng)
+                for sheet in sheets:
+                    for k in range(len(sheet.R)):
+                        yield self._item(ren, sheet, k, rng, bgs, augment, count)
+                        count += 1
         finally:
             ren.close()
 

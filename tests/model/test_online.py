@@ -262,7 +262,7 @@ def test_keypoint_targets_match_the_crop_camera():
     cfg = _online_cfg()
     ren = SheetRenderer(bop.model_path(bop.models_dir(BUILTIN), 10), 110.0, cfg.online)
     try:
-        sheet = ren.render(np.random.default_rng(0))
+        sheet = ren.render(np.random.default_rng(0))[-1]
     finally:
         ren.close()
     box = crop_box(sheet.boxes[0], 1.2)
@@ -345,3 +345,78 @@ def test_bad_input_gives_one_line_naming_the_value(crop_set, tmp_path):
                 *args)
         assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
         assert not (tmp_path / "r" / "run.json").exists()  # nothing half-written
+
+
+def _sheets_for(ren: SheetRenderer, cfg, seed: int, n: int) -> list:
+    """n sheets of at least 3 instances each (every sheet then draws 3 materials)."""
+    rng, sheets = np.random.default_rng(seed), []
+    while len(sheets) < n:
+        R, t = sheet_poses(rng, cfg, ren.extent, random_rotations(rng, 48))
+        if len(R) >= 3:
+            sheets.append((R, t, []))
+    return sheets
+
+
+def test_the_sheets_of_one_render_are_each_the_image_of_its_poses_alone():
+    """``sheets_per_render: 4``: one pyrender call draws a 2 x 2 grid of sheets, each moved
+    to its place by the vertex shader and clipped to it. Each sheet (under the same random
+    state) is then the image its poses give when drawn alone, up to one level of rounding,
+    even where a neighbour of sheet 0 reaches over its right edge, into sheet 1's place."""
+    cfg = _online_cfg(**{"data.online.sheets_per_render": 4}).online
+    mdir = bop.models_dir(BUILTIN)
+    ren = SheetRenderer(bop.model_path(mdir, 10), 110.0, cfg, distractors=[bop.model_path(mdir, 5)])
+    try:
+        sheets = _sheets_for(ren, cfg, 4, 4)
+        # a hex nut centred on sheet 0's right edge, behind everything: half of it is outside
+        z = cfg.distance[1] + 200.0
+        t = z * np.linalg.inv(ren.K) @ np.array([cfg.width, cfg.height / 2, 1.0])
+        sheets[0] = (*sheets[0][:2], [(0, np.eye(3), t)])
+        together = ren.render_sheets(np.random.default_rng(9), sheets)
+        for j, sheet in enumerate(sheets):
+            alone = ren.render_sheets(np.random.default_rng(9), [sheet])[0]
+            assert np.abs(together[j].rgba.astype(int) - alone.rgba.astype(int)).max() <= 1
+            assert np.array_equal(together[j].prim_labels, alone.prim_labels)
+        edge = together[0].rgba[:, -3:, 3]
+        assert (edge > 0).sum() > 20  # the neighbour reaches the edge of sheet 0
+    finally:
+        ren.close()
+
+
+def test_the_sheet_shaders_shade_as_pyrenders_own():
+    """The edited mesh shaders (the grid placement, no point or spot light loops) against
+    pyrender's stock renderer on the same scene: the same colour on every pixel inside
+    both silhouettes (their edges differ: pyrender multisamples)."""
+    import pyrender
+
+    cfg = _online_cfg(**{"data.online.sheets_per_render": 1, "data.online.supersample": 1}).online
+    ren = SheetRenderer(bop.model_path(bop.models_dir(BUILTIN), 10), 110.0, cfg)
+    stock = pyrender.OffscreenRenderer(cfg.width, cfg.height)
+    try:
+        for seed in range(3):
+            [(R, t, _)] = _sheets_for(ren, cfg, seed, 1)
+            ren._set_scene(np.random.default_rng(seed), [(R, t, [])])
+            ren.renderer.draw(ren.scene)
+            ours = ren.renderer.read()
+            scene = pyrender.Scene(bg_color=[0.0, 0.0, 0.0, 0.0], ambient_light=ren.scene.ambient_light)
+            for node in ren.scene.nodes:
+                if node.camera is not None or node.light is not None:
+                    scene.add(node.camera or node.light, pose=ren.scene.get_pose(node))
+                elif node.mesh is not None:
+                    p = node.mesh.primitives[0]
+                    poses = p.poses.copy()
+                    poses[:, 3] = [0, 0, 0, 1]  # a plain rigid pose, as pyrender expects
+                    scene.add(pyrender.Mesh([pyrender.Primitive(
+                        positions=p.positions, normals=p.normals, indices=p.indices, color_0=p.color_0,
+                        material=p.material, mode=p.mode, poses=poses)]))
+            theirs, _ = stock.render(scene, flags=pyrender.RenderFlags.RGBA)
+            # inside both silhouettes, off the faces' edges (where ours is locally flat)
+            k = np.ones((3, 3), np.uint8)
+            flat = (cv2.dilate(ours[..., :3], k) - cv2.erode(ours[..., :3], k)).max(-1) <= 2
+            both = (ours[..., 3] == 255) & (theirs[..., 3] == 255)
+            inside = (cv2.erode(both.astype(np.uint8), k) > 0) & flat
+            assert inside.sum() > 1000
+            diff = np.abs(ours.astype(int) - theirs.astype(int))[inside]
+            assert diff.max() <= 1
+    finally:
+        stock.delete()
+        ren.close()
