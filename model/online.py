@@ -312,18 +312,19 @@ def _gl_arrays(pyrender, tm) -> tuple[dict, bool]:
 _VERT_EDITS = (
     # the bottom row of a sheet instance's pose carries its sheet's place in the framebuffer
     # (:func:`_grid`); the pose is the rest, rigid
-    ("void main()\n{\n", "void main()\n{\n    vec4 sheet = vec4(inst_m[0][3], inst_m[1][3], inst_m[2][3], inst_m[3][3]);\n"
-     "    mat4 inst = inst_m;\n    inst[0][3] = 0.0; inst[1][3] = 0.0; inst[2][3] = 0.0; inst[3][3] = 1.0;\n", 1),
+    ("void main()\n{\n",
+     ("void main()\n{\n    vec4 sheet = vec4(inst_m[0][3], inst_m[1][3], inst_m[2][3], inst_m[3][3]);\n"
+      "    mat4 inst = inst_m;\n    inst[0][3] = 0.0; inst[1][3] = 0.0; inst[2][3] = 0.0; inst[3][3] = 1.0;\n"), 1),
     ("M * inst_m", "M * inst", 3),
     # drawn as sheet (0, 0), clipped to it, then moved to its own place: each sheet is the
     # image of the camera with its own principal point, as if rendered alone
     ("    gl_Position = P * V * M * inst * vec4(position, 1);\n",
-     "    gl_Position = P * V * M * inst * vec4(position, 1);\n"
-     "    gl_ClipDistance[0] = gl_Position.w + gl_Position.x;\n"
-     "    gl_ClipDistance[1] = (sheet.z - 1.0) * gl_Position.w - gl_Position.x;\n"
-     "    gl_ClipDistance[2] = gl_Position.w - gl_Position.y;\n"
-     "    gl_ClipDistance[3] = gl_Position.y - (1.0 - sheet.w) * gl_Position.w;\n"
-     "    gl_Position.xy += sheet.xy * gl_Position.w;\n", 1),
+     ("    gl_Position = P * V * M * inst * vec4(position, 1);\n"
+      "    gl_ClipDistance[0] = gl_Position.w + gl_Position.x;\n"
+      "    gl_ClipDistance[1] = (sheet.z - 1.0) * gl_Position.w - gl_Position.x;\n"
+      "    gl_ClipDistance[2] = gl_Position.w - gl_Position.y;\n"
+      "    gl_ClipDistance[3] = gl_Position.y - (1.0 - sheet.w) * gl_Position.w;\n"
+      "    gl_Position.xy += sheet.xy * gl_Position.w;\n"), 1),
     ("void main()", "out float gl_ClipDistance[4];\nvoid main()", 1),
 )
 #: pyrender's mesh.frag loops over point and spot lights even when there are none (the
