@@ -107,7 +107,9 @@ def render_rows(out: Path, obj_id: int, n: int, seed: int = 0) -> list[tuple]:
     docstring)."""
     data, run = out / "builtin", out / "run"
     meta, _ = read_run(run, [obj_id])
-    oc = ModelConfig(**meta["config"]).data.online.model_copy(update={"backgrounds": ["textures"]})
+    # one sheet per call: each sheet is drawn alone here
+    oc = ModelConfig(**meta["config"]).data.online.model_copy(
+        update={"backgrounds": ["textures"], "sheets_per_render": 1})
     if oc.rotation != "stable":
         raise SystemExit(f"{run / 'run.json'}: data.online.rotation is {oc.rotation!r}: the run has no resting poses")
     mdir = bop.models_dir(data)

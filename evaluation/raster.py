@@ -182,57 +182,50 @@ class RendererBase:
 
     def _rect(self, mesh, R: np.ndarray, t: np.ndarray, K: np.ndarray) -> Rect | None:
         """Conservative pixel rectangle that can contain the rendered mesh, or None."""
+        return self._rects([(mesh, R, t)], K)[0]
+
+    def _near_cut(self, mesh, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """(k, 3) camera points bounding the visible part of a mesh that crosses the near
+        plane: its box corners in front and the crossings of every front-back corner pair."""
         n = self.clip_near
-        pts = mesh.hull @ R.T + t
-        z = pts[:, 2]
-        if z.max() < n or z.min() > self.clip_far:
-            return None  # wholly clipped (behind the camera or too close / too far)
-        if z.min() < n:
-            # Visible part lies in hull(box corners) cut by z >= n: its vertices are the
-            # corners in front and the crossings of every front-back corner pair.
-            c = mesh.corners @ R.T + t
-            front, back = c[c[:, 2] >= n], c[c[:, 2] < n]
-            a = ((n - back[:, None, 2]) / (front[None, :, 2] - back[:, None, 2]))[..., None]
-            cross = back[:, None] + a * (front[None] - back[:, None])
-            pts = np.concatenate([front, cross.reshape(-1, 3)])
-            pts[:, 2] = np.maximum(pts[:, 2], n)
-        u = (K[0, 0] * pts[:, 0] + K[0, 1] * pts[:, 1]) / pts[:, 2] + K[0, 2]
-        v = K[1, 1] * pts[:, 1] / pts[:, 2] + K[1, 2]
-        W, H = self.width, self.height
-        # Pixel x is covered only if u_min <= x + 0.5 <= u_max; keep one pixel of margin.
-        # (Python floats: numpy calls on scalars cost microseconds each.)
-        x0 = math.floor(min(max(float(u.min()), -2.0), W + 2.0)) - 1
-        x1 = math.ceil(min(max(float(u.max()), -2.0), W + 2.0)) + 1
-        y0 = math.floor(min(max(float(v.min()), -2.0), H + 2.0)) - 1
-        y1 = math.ceil(min(max(float(v.max()), -2.0), H + 2.0)) + 1
-        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, W), min(y1, H)
-        return (x0, y0, x1, y1) if x0 < x1 and y0 < y1 else None
+        c = mesh.corners @ R.T + t
+        front, back = c[c[:, 2] >= n], c[c[:, 2] < n]
+        a = ((n - back[:, None, 2]) / (front[None, :, 2] - back[:, None, 2]))[..., None]
+        cross = back[:, None] + a * (front[None] - back[:, None])
+        pts = np.concatenate([front, cross.reshape(-1, 3)])
+        pts[:, 2] = np.maximum(pts[:, 2], n)
+        return pts
 
     def _rects(self, items: list, K: np.ndarray) -> list[Rect | None]:
-        """:meth:`_rect` of each ``(mesh, R, t)`` item; batched over the items of each hull
-        size that lie wholly in front of the near plane, the others one by one."""
+        """:meth:`_rect` of each ``(mesh, R, t)`` item, batched over the items of each hull
+        size (a hull that crosses the near plane is replaced by :meth:`_near_cut`'s points)."""
         rects: list[Rect | None] = [None] * len(items)
         groups: dict[int, list[int]] = {}
         for i, (m, _, _) in enumerate(items):
             groups.setdefault(len(m.hull), []).append(i)
         n, W, H = self.clip_near, self.width, self.height
+
+        def uv(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return ((K[0, 0] * pts[..., 0] + K[0, 1] * pts[..., 1]) / pts[..., 2] + K[0, 2],
+                    K[1, 1] * pts[..., 1] / pts[..., 2] + K[1, 2])
+
         for idx in groups.values():
             pts = (np.stack([items[i][0].hull for i in idx]) @ np.stack([items[i][1] for i in idx]).transpose(0, 2, 1)
                    + np.stack([items[i][2] for i in idx])[:, None])
-            z = pts[..., 2]
-            zmin, zmax = z.min(1), z.max(1)
-            u = (K[0, 0] * pts[..., 0] + K[0, 1] * pts[..., 1]) / z + K[0, 2]
-            v = K[1, 1] * pts[..., 1] / z + K[1, 2]
-            x0 = np.maximum(np.floor(np.clip(u.min(1), -2.0, W + 2.0)) - 1, 0)
-            x1 = np.minimum(np.ceil(np.clip(u.max(1), -2.0, W + 2.0)) + 1, W)
-            y0 = np.maximum(np.floor(np.clip(v.min(1), -2.0, H + 2.0)) - 1, 0)
-            y1 = np.minimum(np.ceil(np.clip(v.max(1), -2.0, H + 2.0)) + 1, H)
+            zmin, zmax = pts[..., 2].min(1), pts[..., 2].max(1)
+            live = (zmax >= n) & (zmin <= self.clip_far)  # else wholly clipped
+            u, v = uv(pts)
+            bounds = np.stack([u.min(1), u.max(1), v.min(1), v.max(1)], 1)
+            for j in np.flatnonzero(live & (zmin < n)):
+                uc, vc = uv(self._near_cut(*items[idx[j]]))
+                bounds[j] = uc.min(), uc.max(), vc.min(), vc.max()
+            # Pixel x is covered only if u_min <= x + 0.5 <= u_max; keep one pixel of margin.
+            lim = np.array([W, W, H, H]) + 2.0
+            b = np.clip(bounds, -2.0, lim)
+            x0, y0 = np.maximum(np.floor(b[:, [0, 2]]) - 1, 0).T
+            x1, y1 = np.minimum(np.ceil(b[:, [1, 3]]) + 1, [W, H]).T
             for j, i in enumerate(idx):
-                if zmax[j] < n or zmin[j] > self.clip_far:
-                    continue  # wholly clipped
-                if zmin[j] < n:
-                    rects[i] = self._rect(*items[i], K)
-                elif x0[j] < x1[j] and y0[j] < y1[j]:
+                if live[j] and x0[j] < x1[j] and y0[j] < y1[j]:
                     rects[i] = (int(x0[j]), int(y0[j]), int(x1[j]), int(y1[j]))
         return rects
 
