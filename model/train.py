@@ -187,13 +187,19 @@ def _comparable(v: object) -> object:
     return v
 
 
-def init_run(run: Path, dataset: Path, split: str, obj_ids: list[int], cfg: ModelConfig, resume: bool) -> dict:
-    """Create ``run.json`` or, with ``resume``, check that it describes the same training."""
-    run = Path(run)
+def _diameters(dataset: Path, obj_ids: list[int]) -> dict[int, float]:
+    """The models' diameters (mm); raises KeyError naming the ids models_info.json lacks."""
     diam = object_diameters(dataset)
     unknown = [o for o in obj_ids if o not in diam]
     if unknown:
         raise KeyError(f"{dataset}/models/models_info.json: unknown object id(s) {unknown}")
+    return diam
+
+
+def init_run(run: Path, dataset: Path, split: str, obj_ids: list[int], cfg: ModelConfig, resume: bool) -> dict:
+    """Create ``run.json`` or, with ``resume``, check that it describes the same training."""
+    run = Path(run)
+    diam = _diameters(dataset, obj_ids)
     meta = {"dataset": str(Path(dataset).resolve()), "split": split,
             "objects": {str(o): {"diameter": diam[o]} for o in obj_ids},
             "config": json.loads(cfg.model_dump_json())}
@@ -475,6 +481,7 @@ def train(dataset: str | Path, split: str, obj_ids: list[int], cfg: ModelConfig,
         clean_stale(run, recursive=True)  # temporaries of a killed earlier run
     dev = resolve_device(device, local)
     tc = cfg.train
+    _diameters(dataset, obj_ids)  # an unknown object id fails first, by its name
     if tc.calibrate > 0:  # a bad calibration split fails before training, not after it
         from evaluation.bop import split_dir
 
