@@ -121,7 +121,7 @@ def online_crops(dataset: str | Path, split: str, obj_id: int, cfg: DataConfig, 
     """
     from .online import OnlineCrops, camera_matrix
 
-    stream = iter(OnlineCrops(dataset, split, obj_id, cfg, seed=HELD_OUT_SEED + seed))
+    stream = iter(OnlineCrops(dataset, split, obj_id, cfg, seed=HELD_OUT_SEED + seed, shuffle=False))
     K, size = camera_matrix(cfg.online), (cfg.online.width, cfg.online.height)
     items: list[dict] = []
     while len(items) < n:

@@ -55,6 +55,9 @@ class OnlineConfig(StrictConfig):
     # the camera above, placed by the vertex shader): they share lights and 3 materials,
     # and pyrender's fixed cost per call (model.online, benchmarks/online_source.py)
     sheets_per_render: int = Field(4, ge=1, le=16)
+    # Crops held back and handed out in random order, so that a batch mixes the crops of
+    # many render calls (each call's crops share its lights and materials); 0 = in order
+    shuffle: int = Field(256, ge=0)
     # Neighbours: the probability per instance of another object of the dataset (uniform
     # rotation) placed by its crop but never over the instance (model.online.distractor_poses)
     distractors: float = Field(0.0, ge=0, le=1)

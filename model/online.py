@@ -34,8 +34,10 @@ Route, ``data.online.sheets_per_render`` *sheets* per render call:
 So a crop has the real camera's off-axis perspective and resolution, and batching the
 instances of sheets amortizes pyrender's fixed cost per call. :class:`OnlineCrops` draws
 the next sheets before it crops the current ones: llvmpipe rasterizes them in its own
-threads meanwhile (:meth:`SheetRenderer.start`, :meth:`SheetRenderer.finish`). The rates
-are ``benchmarks/online_source.py``'s (docs/model.md).
+threads meanwhile (:meth:`SheetRenderer.start`, :meth:`SheetRenderer.finish`), and hands
+the crops out through a shuffle buffer of ``data.online.shuffle`` crops, so that a batch
+mixes many calls' lights and materials. The rates are ``benchmarks/online_source.py``'s
+(docs/model.md).
 """
 
 from __future__ import annotations
@@ -761,19 +763,21 @@ class OnlineCrops(IterableDataset):
     :class:`model.data.CropDataset`'s: ``crop`` (3, S, S) float32 RGB in [0, 1],
     ``primitives`` (3 axes, 3, S, S) float32 in [0, 1], ``keypoints`` (3, 14, 2) float32
     crop px, ``box`` (3,) float64 (u0, v0, side) px in the sheet (camera
-    :func:`camera_matrix`), ``index`` a running count, ``R`` (3, 3) and ``t`` (3,) mm the
-    pose, ``bbox`` (4,) float64 (x, y, w, h) px the box of the projected model in the sheet
-    (BOP's bbox_obj).
+    :func:`camera_matrix`), ``index`` its place in the rendered order, ``R`` (3, 3) and
+    ``t`` (3,) mm the pose, ``bbox`` (4,) float64 (x, y, w, h) px the box of the projected
+    model in the sheet (BOP's bbox_obj).
 
-    Randomness comes from (seed, start, worker id) only; ``start`` (the first epoch of a
-    run, or of its resumption) makes a resumed run see new samples. The renderers are made
-    on first iteration, in the worker process.
+    The crops go out through a buffer of ``data.online.shuffle`` crops, in random order,
+    unless ``shuffle`` is False (held-out sets, where the order does not matter: rendered
+    order, no buffer to fill). Randomness comes from (seed, start, worker id) only;
+    ``start`` (the first epoch of a run, or of its resumption) makes a resumed run see new
+    samples. The renderers are made on first iteration, in the worker process.
     """
 
     def __init__(self, dataset: str | Path, split: str, obj_id: int, cfg: DataConfig, seed: int = 0,
-                 start: int = 0) -> None:
+                 start: int = 0, shuffle: bool = True) -> None:
         self.dataset, self.split, self.obj_id = Path(dataset), split, obj_id
-        self.cfg, self.seed, self.start = cfg, seed, start
+        self.cfg, self.seed, self.start, self.shuffle = cfg, seed, start, shuffle
         mdir = bop.models_dir(dataset)
         info = bop.read_models_info(mdir / "models_info.json")
         if obj_id not in info:
@@ -804,6 +808,9 @@ class OnlineCrops(IterableDataset):
         ren = SheetRenderer(self.mesh_path, self.diameter, self.cfg.online, self.symmetries, self.distractors)
         bgs = Backgrounds(self.use_textures, self.files, rng)
         augment = load_augmenter(self.cfg.augment)
+        # the shuffle has its own generator: the crops do not depend on the buffer's size
+        order = np.random.default_rng([self.seed, self.start, wid, 7002])
+        size, held = self.cfg.online.shuffle if self.shuffle else 0, []
         count = 0
         try:
             pending = ren.start(rng)
@@ -813,8 +820,15 @@ class OnlineCrops(IterableDataset):
                 pending = ren.start(rng)
                 for sheet in sheets:
                     for k in range(len(sheet.R)):
-                        yield self._item(ren, sheet, k, rng, bgs, augment, count)
+                        item = self._item(ren, sheet, k, rng, bgs, augment, count)
                         count += 1
+                        if len(held) < size:
+                            held.append(item)
+                            continue
+                        if size:
+                            j = int(order.integers(size))
+                            item, held[j] = held[j], item
+                        yield item
         finally:
             ren.close()
 

@@ -64,7 +64,7 @@ def fit_sigma(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, data: 
 
     if fit.crops <= 0:
         raise ValueError(f"sigma_fit.crops must be > 0, got {fit.crops}")
-    stream = iter(OnlineCrops(dataset, split, obj_id, data, seed=SIGMA_FIT_SEED + seed))
+    stream = iter(OnlineCrops(dataset, split, obj_id, data, seed=SIGMA_FIT_SEED + seed, shuffle=False))
     was_training = net.training
     net.eval()
     inputs, kps, gts = [], [], []

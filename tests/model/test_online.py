@@ -242,6 +242,29 @@ def test_the_stream_is_deterministic_and_a_resumed_run_sees_new_crops():
     assert a["keypoints"].shape == (3, 14, 2)
 
 
+def test_the_shuffle_buffer_hands_out_the_same_crops_in_a_mixed_order():
+    """With a buffer of N crops the stream is a permutation of the in-order stream (each
+    item equal to the in-order item of its index), the first M items are among the first
+    M + N rendered, and a batch mixes crops rendered far apart (many render calls)."""
+    cfg = _online_cfg(**{"data.online.sheets_per_render": 1})
+
+    def stream(size: int, n: int) -> list:
+        c = cfg.model_copy(update={"online": cfg.online.model_copy(update={"shuffle": size})})
+        return list(itertools.islice(iter(OnlineCrops(BUILTIN, "train_pbr", 10, c, seed=3)), n))
+
+    N, M = 24, 32
+    plain, mixed = stream(0, M + N), stream(N, M)
+    assert [int(it["index"]) for it in plain] == list(range(M + N))
+    index = [int(it["index"]) for it in mixed]
+    assert len(set(index)) == M and max(index) < M + N
+    for it in mixed:
+        ref = plain[int(it["index"])]
+        assert all(np.array_equal(it[k].numpy(), ref[k].numpy()) for k in ("crop", "primitives", "keypoints"))
+    # a uniform draw from the buffer: the items handed out are not the rendered order, and
+    # some crops of the buffer's first fill are still held back after M items
+    assert index != sorted(index) and len(set(range(N)) - set(index)) > 0
+
+
 @pytest.mark.parametrize("symmetry", ["canonical", "raw"])
 def test_symmetric_objects_are_rendered_as_their_canonical_representative(symmetry):
     # the hex nut (5) is 6-fold about z: its crops show R, and R is the representative of

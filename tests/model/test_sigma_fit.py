@@ -33,7 +33,8 @@ def test_the_fit_changes_the_sigma_head_only_and_matches_the_squared_error(crop_
     # the NLL k xi + exp(-xi) ||e||^2 (k = 28) is stationary in the head's last bias where
     # the mean over the crops of exp(-xi) ||e||^2 / k is 1: the same crops again (the
     # stream is deterministic), the network as the fit left it
-    items = list(itertools.islice(iter(OnlineCrops(crop_set, "train_pbr", 10, data, seed=SIGMA_FIT_SEED)), 24))
+    same = OnlineCrops(crop_set, "train_pbr", 10, data, seed=SIGMA_FIT_SEED, shuffle=False)
+    items = list(itertools.islice(iter(same), 24))
     net.eval()
     with torch.no_grad():
         out = net(normalize(torch.stack([it["crop"] for it in items])))
