@@ -80,9 +80,16 @@ def _continuous(p: parts_module.Part) -> tuple[bop.ContinuousSymmetry, ...]:
     return tuple(bop.ContinuousSymmetry(axis=np.array(a, float), offset=np.zeros(3)) for a in p.continuous_axes)
 
 
+def _stable_normals(n: np.ndarray) -> np.ndarray:
+    """(N, 3) unit normals rounded to 1e-7 (below float32's step at 1) and -0.0 made 0.0:
+    the last bits of trimesh's averaged normals differ between CPUs (components of ~1e-16
+    that are 0 in exact arithmetic), and the shipped files must be the same bytes anywhere."""
+    return np.round(np.asarray(n, float), 7) + 0.0
+
+
 def _export_cad(p: parts_module.Part, folder: Path, cell_mm: float) -> bop.ModelInfo:
     v, f = parts_module.mesh_arrays(p)
-    normals = trimesh.Trimesh(v, f, process=False).vertex_normals
+    normals = _stable_normals(trimesh.Trimesh(v, f, process=False).vertex_normals)
     bop.save_model(bop.model_path(folder, p.obj_id), v, f, normals, comments=(f"prima6d builtin {p.name}",))
     return bop.compute_model_info(v, p.symmetries_discrete, _continuous(p))
 
@@ -90,7 +97,7 @@ def _export_cad(p: parts_module.Part, folder: Path, cell_mm: float) -> bop.Model
 def _export_eval(p: parts_module.Part, folder: Path, cell_mm: float) -> bop.ModelInfo:
     v, f = parts_module.mesh_arrays(p)
     ve, fe, ne = remesh_module.remesh_for_eval_limited(v, f, cell_mm, name=f"built-in part {p.obj_id} ({p.name})")
-    bop.save_model(bop.model_path(folder, p.obj_id), ve, fe, ne,
+    bop.save_model(bop.model_path(folder, p.obj_id), ve, fe, _stable_normals(ne),
                    comments=(f"prima6d builtin {p.name} (uniformly resampled, cell {cell_mm} mm)",))
     return bop.compute_model_info(ve, p.symmetries_discrete, _continuous(p))
 
