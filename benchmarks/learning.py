@@ -20,7 +20,8 @@ The config is a ``prima6d demo`` config (configs/demo/*.yaml format). Steps:
    rho of sigma against keypoint error per axis and of ||sigma_valid|| against ADD(-S).
 
 Prints one table and the issue's bars with PASS / FAIL, and writes the report (Markdown)
-and its JSON beside it. Training minutes per object come from the run's log.csv.
+and its JSON beside it. Training minutes, epochs and steps per object come from the run's
+log.csv.
 A second run reuses what the first finished in --out.
 """
 
@@ -53,11 +54,14 @@ SCORES = (("bop19_average_recall", "AR"), ("bop19_average_recall_vsd", "AR_vsd")
           ("add_s_accuracy_0.1d", "ADD(-S)"))
 
 
-def train_minutes(run: Path, obj_id: int) -> float:
-    """Sum of the epoch times of one object's training (log.csv), minutes."""
+def train_log(run: Path, obj_id: int) -> tuple[float, int, int]:
+    """Minutes (the sum of the epoch times), epochs and Adam steps of one object's training
+    (log.csv; a log without a steps column counts 50 steps an epoch, cpu.yaml's)."""
     path = run / f"obj_{obj_id:06d}" / "log.csv"
     with path.open() as f:
-        return sum(float(r["seconds"]) for r in csv.DictReader(f)) / 60.0
+        rows = list(csv.DictReader(f))
+    return (sum(float(r["seconds"]) for r in rows) / 60.0, len(rows),
+            sum(int(float(r.get("steps") or 50)) for r in rows))
 
 
 @torch.no_grad()
@@ -105,8 +109,10 @@ def main() -> None:
         c = calib[o]
         kp = np.array([r["keypoint_error_px"] for r in c.get("estimates", [])], float).reshape(-1, 3)
         cal = json.loads((run / f"obj_{o:06d}" / "calibration.json").read_text())
+        minutes, epochs, steps = train_log(run, o)
         objects[o] = {
-            "train_minutes": train_minutes(run, o), "sigma_o": cal["sigma_o"],  # null = every axis
+            "train_minutes": minutes, "epochs": epochs, "steps": steps,
+            "sigma_o": cal["sigma_o"],  # null = every axis
             "ssim": primitive_ssim(data, run, o),
             "kp_median_px": [float(np.median(kp[:, a])) if len(kp) else None for a in range(3)],
             "spearman_kp": [None if s is None else s["rho"] for s in c.get("spearman_keypoint", [None] * 3)],
@@ -162,11 +168,11 @@ def report(cfg, demo_rep: dict, objects: dict) -> str:
               "the calibration crops': sigma against keypoint error on the held-out crops sigma_o was "
               "calibrated on (model/calibrate.py; "
               + "; ".join(f"obj {o}: {v['calibration']}" for o, v in objects.items()) + ")."), ""]
-    head = ["object", "minutes", "sigma_o (- = every axis)", "SSIM x/y/z", "kp err x/y/z px", "rho(sigma, kp err) x/y/z",
+    head = ["object", "minutes", "epochs (steps)", "sigma_o (- = every axis)", "SSIM x/y/z", "kp err x/y/z px", "rho(sigma, kp err) x/y/z",
             "rho on the calibration crops x/y/z", "rho(norm sigma_valid, ADD(-S))"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for o, v in objects.items():
-        lines.append(f"| {o} | {v['train_minutes']:.1f} | {_f(v['sigma_o'], '.3g')} | "
+        lines.append(f"| {o} | {v['train_minutes']:.1f} | {v['epochs']} ({v['steps']}) | {_f(v['sigma_o'], '.3g')} | "
                      + "/".join(_f(x, ".2f") for x in v["ssim"]) + " | "
                      + "/".join(_f(x, ".1f") for x in v["kp_median_px"]) + " | "
                      + "/".join(_f(x, ".2f") for x in v["spearman_kp"]) + " | "

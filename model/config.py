@@ -140,6 +140,11 @@ class TrainConfig(StrictConfig):
     teacher_forcing: float = Field(0.0, ge=0, le=1)
     sigma_on_forced: bool = True  # False: sigma does not learn from teacher-forced batches
     lr_schedule: Literal["constant", "cosine"] = "constant"  # cosine: lr -> 0 over all steps
+    # Wall-clock budget of one object's epochs (minutes; None = `epochs` alone): training
+    # stops at the first step past it or after `epochs`, whichever comes first, and the
+    # cosine schedule runs over the larger of the time and step fractions, so a run ends
+    # annealed at any machine speed. The sigma fit and the calibration come after, uncounted.
+    max_minutes: float | None = Field(None, gt=0)
     max_samples: int | None = Field(None, ge=1)  # cap on training crops per object (None = all)
     # Held-out crops on which sigma_o is calibrated after the last epoch and stored with the
     # weights (model.calibrate; 0 = none: `model predict` then defaults to 0.4): online

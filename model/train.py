@@ -132,7 +132,7 @@ def _write_log(path: Path, rows: list[dict[str, float]]) -> None:
     if not rows:
         return
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    w = csv.DictWriter(buf, fieldnames=list(dict.fromkeys(k for r in rows for k in r)))  # an older log lacks steps
     w.writeheader()
     w.writerows(rows)
     write_text(path, buf.getvalue())
@@ -142,7 +142,7 @@ def _read_log(path: Path) -> list[dict[str, float]]:
     if not path.is_file():
         return []
     with path.open() as f:
-        return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+        return [{k: float(v) for k, v in r.items() if v != ""} for r in csv.DictReader(f)]
 
 
 def _restore(folder: Path, parts: dict[str, torch.nn.Module | torch.optim.Optimizer | None]
@@ -158,6 +158,15 @@ def _restore(folder: Path, parts: dict[str, torch.nn.Module | torch.optim.Optimi
             part.load_state_dict(ck[key])
     start = ck["epoch"] + 1
     return start, _read_log(folder / "log.csv")[:start]
+
+
+def _broadcast(x: float, device: torch.device, world: int) -> float:
+    """Rank 0's value of ``x`` on every rank (``x`` itself in a single process)."""
+    if world == 1:
+        return x
+    t = torch.tensor([x], dtype=torch.float64, device=device)
+    torch.distributed.broadcast(t, src=0)
+    return float(t.item())
 
 
 def _ddp(m: torch.nn.Module | None, device: torch.device, world: int) -> torch.nn.Module | None:
@@ -180,9 +189,10 @@ def _loader(ds: torch.utils.data.Dataset, batch: int, workers: int, seed: int, e
 # --------------------------------------------------------------------------- run folder
 
 def _comparable(v: object) -> object:
-    """A run's config without the epoch counts: resuming may train longer."""
+    """A run's config without the epoch counts and time budget: resuming may train longer."""
     if isinstance(v, dict) and "train" in v:
-        v = {k: ({kk: vv for kk, vv in s.items() if kk != "epochs"} if isinstance(s, dict) else s)
+        v = {k: ({kk: vv for kk, vv in s.items() if kk not in ("epochs", "max_minutes")} if isinstance(s, dict)
+                 else s)
              for k, s in v.items()}
     return v
 
@@ -305,12 +315,24 @@ def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: 
     net, disc = _ddp(net, device, world), _ddp(disc, device, world)
     task = f"obj {obj_id}"
     total = tc.epochs * source.steps_per_epoch
+    budget = None if tc.max_minutes is None else 60.0 * tc.max_minutes  # s
+    spent = sum(r["seconds"] for r in log)  # s of the finished epochs (a resumed run's too)
+    done = sum(int(r.get("steps", source.steps_per_epoch)) for r in log)
     for epoch in range(start, tc.epochs):
+        if budget is not None and _broadcast(spent, device, world) >= budget:
+            break
         tf_rng = torch.Generator().manual_seed(tc.seed * 7919 + epoch)
         net.train()
         sums: dict[str, float] = {}
-        n_seen, t0 = 0, time.perf_counter()
+        n_seen, n_steps, t0 = 0, 0, time.perf_counter()
+        over = False
         for step, b in enumerate(source.epoch(epoch)):
+            frac = (epoch * source.steps_per_epoch + step) / total
+            if budget is not None:  # rank 0's clock decides, so every rank steps alike
+                frac = max(frac, _broadcast((spent + time.perf_counter() - t0) / budget, device, world))
+                if frac >= 1.0:
+                    over = True
+                    break
             crop = normalize(b["crop"].to(device))
             prims, kp = b["primitives"].to(device), b["keypoints"].to(device)
             forced = tc.teacher_forcing > 0 and bool(torch.rand((), generator=tf_rng) < tc.teacher_forcing)
@@ -330,7 +352,7 @@ def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: 
                 loss = loss + tc.lambda_adv * l_g
             if tc.lr_schedule == "cosine":  # per step, from lr to 0 over the whole run
                 for g in opt_g.param_groups:
-                    g["lr"] = 0.5 * tc.lr * (1 + math.cos(math.pi * (epoch * source.steps_per_epoch + step) / total))
+                    g["lr"] = 0.5 * tc.lr * (1 + math.cos(math.pi * frac))
             opt_g.zero_grad(set_to_none=True)
             loss.backward()
             opt_g.step()
@@ -352,10 +374,16 @@ def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: 
             for k, v in metrics.items():
                 sums[k] = sums.get(k, 0.0) + v * n
             n_seen += n
-            if progress and rank == 0:
-                progress(task, epoch * source.steps_per_epoch + step + 1, total, metrics)
+            n_steps += 1
+            if progress and rank == 0:  # with a budget, total = the steps it allows at this pace
+                est = total if budget is None else min(total, max(done + n_steps, round((done + n_steps) / frac)))
+                progress(task, done + n_steps, est, metrics)
+        seconds = time.perf_counter() - t0
+        spent, done = spent + seconds, done + n_steps
+        if over and n_steps == 0:
+            break
         row = {"epoch": float(epoch), **{k: v / max(1, n_seen) for k, v in sums.items()},
-               "seconds": time.perf_counter() - t0}
+               "seconds": seconds, "steps": float(n_steps)}
         log.append(row)
         if rank == 0:
             ck = {"epoch": epoch, "model": _unwrap(net).state_dict(), "opt_g": opt_g.state_dict()}
@@ -365,6 +393,8 @@ def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: 
             _save(ck, last)
             _write_log(odir / "log.csv", log)
         _barrier()
+        if over:
+            break
     if rank == 0:
         if tc.sigma_fit.crops > 0:
             from .sigma_fit import fit_sigma
@@ -381,7 +411,7 @@ def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: 
             sigma_o = cal["sigma_o"]
             write_json(odir / "calibration.json", _finite(cal))
         _save({"model": _unwrap(net).state_dict(), "net": json.loads(nc.model_dump_json()), "obj_id": obj_id,
-               "diameter": diameter, "epochs": tc.epochs, "crop_size": dc.crop_size,
+               "diameter": diameter, "epochs": len(log), "steps": done, "crop_size": dc.crop_size,
                "box_scale": dc.box_scale, "kp_scale": tc.kp_scale, "sigma_o": sigma_o}, final)
     _barrier()
     return final

@@ -370,11 +370,12 @@ def report(cfg: DemoConfig, out: str | Path, done: dict | None = None) -> dict:
                          "jitter_landmarks": jit.get("landmarks", 0)})
     seconds = sum(v["seconds"] for v in done.values())
     n_train = sum(1 for _ in (out / DATASET / "train_pbr").glob("*/rgb/*")) if (out / DATASET).is_dir() else 0
-    epochs = cfg.model.epochs
-    if epochs is None:
-        run_json = out / "run" / "run.json"
-        epochs = json.loads(run_json.read_text())["config"]["train"]["epochs"] if run_json.is_file() else None
-    scale = (f"objects {', '.join(map(str, cfg.objects))}; {n_train} training images, {epochs} epochs "
+    run_json = out / "run" / "run.json"
+    train_cfg = json.loads(run_json.read_text())["config"]["train"] if run_json.is_file() else {}
+    epochs = cfg.model.epochs or train_cfg.get("epochs")
+    budget = train_cfg.get("max_minutes")
+    epochs = f"{epochs} epochs" + (f" or {budget:g} min per object, whichever ends first" if budget else "")
+    scale = (f"objects {', '.join(map(str, cfg.objects))}; {n_train} training images, {epochs} "
              f"({cfg.model.config}); {cfg.scans.scenes} scans x {cfg.scans.frames} frames; "
              f"detections {cfg.model.detections}, sigma_o "
              f"{'calibrated' if cfg.model.sigma_o is None else format(cfg.model.sigma_o, 'g')}; "

@@ -82,6 +82,31 @@ def test_interrupted_training_resumes_to_the_same_weights(crop_set, tmp_path):
         assert torch.allclose(a[k].float(), b[k].float(), atol=1e-5), k
 
 
+def test_a_time_budget_ends_training_annealed_and_a_resume_trains_no_further(crop_set, tmp_path):
+    budget_s = 3.0
+    cfg = load_config(TINY, **{"train.epochs": 2000, "seg.enabled": False, "train.max_samples": 6,
+                               "train.lr_schedule": "cosine", "train.max_minutes": budget_s / 60})
+    dev = torch.device("cpu")
+    T.init_run(tmp_path, crop_set, "train_pbr", [10], cfg, resume=False)
+    d = T.object_dir(tmp_path, 10)
+    T.train_object(crop_set, "train_pbr", 10, cfg, tmp_path, dev)
+    log = T._read_log(d / "log.csv")
+    final = T.load_checkpoint(d / "model.pt")
+    assert sum(r["seconds"] for r in log) >= budget_s and len(log) < cfg.train.epochs
+    assert final["epochs"] == len(log) and final["steps"] == sum(r["steps"] for r in log)
+    # the schedule ran over the time: the last step is past half the budget (a tiny step takes
+    # well under 1.5 s), so its cosine learning rate is below half the initial one
+    last = T.load_checkpoint(d / "last.pt")
+    assert last["opt_g"]["param_groups"][0]["lr"] < 0.5 * cfg.train.lr
+    # a killed run whose budget was spent resumes straight to the final weights
+    (d / "model.pt").unlink()
+    T.train_object(crop_set, "train_pbr", 10, cfg, tmp_path, dev)
+    assert T._read_log(d / "log.csv") == log
+    again = T.load_checkpoint(d / "model.pt")["model"]
+    for k, v in last["model"].items():
+        assert torch.equal(v, again[k]), k
+
+
 def _write_all_targets(dataset: Path, split: str, path: Path) -> None:
     """Every annotated instance of a split as a BOP19 target."""
     from evaluation.bop import Target, list_scenes, read_scene_gt, scene_dir, write_targets
