@@ -21,7 +21,8 @@ The config is a ``prima6d demo`` config (configs/demo/*.yaml format). Steps:
 
 Prints one table and the issue's bars with PASS / FAIL, and writes the report (Markdown)
 and its JSON beside it. Training minutes, epochs and steps per object come from the run's
-log.csv.
+log.csv, the seed and the short starts' scores from starts.json (``train.starts``); the
+minutes include the discarded starts.
 A second run reuses what the first finished in --out.
 """
 
@@ -54,14 +55,21 @@ SCORES = (("bop19_average_recall", "AR"), ("bop19_average_recall_vsd", "AR_vsd")
           ("add_s_accuracy_0.1d", "ADD(-S)"))
 
 
-def train_log(run: Path, obj_id: int) -> tuple[float, int, int]:
-    """Minutes (the sum of the epoch times), epochs and Adam steps of one object's training
-    (log.csv; a log without a steps column counts 50 steps an epoch, cpu.yaml's)."""
-    path = run / f"obj_{obj_id:06d}" / "log.csv"
-    with path.open() as f:
+def train_log(run: Path, obj_id: int) -> dict:
+    """One object's training from its log.csv and starts.json: ``minutes`` (the epoch times,
+    the discarded starts' included), ``epochs`` and ``steps`` of the chosen seed's training
+    (a log without a steps column counts 50 steps an epoch, cpu.yaml's), its ``seed`` and
+    ``starts`` (seed, keypoint error px, steps, minutes per start; [] with one start)."""
+    odir = run / f"obj_{obj_id:06d}"
+    with (odir / "log.csv").open() as f:
         rows = list(csv.DictReader(f))
-    return (sum(float(r["seconds"]) for r in rows) / 60.0, len(rows),
-            sum(int(float(r.get("steps") or 50)) for r in rows))
+    minutes = sum(float(r["seconds"]) for r in rows) / 60.0
+    starts_path = odir / "starts.json"
+    info = json.loads(starts_path.read_text()) if starts_path.is_file() else {"starts": []}
+    seed = info.get("chosen", json.loads((run / "run.json").read_text())["config"]["train"]["seed"])
+    minutes += sum(r["minutes"] for r in info["starts"] if r["seed"] != seed)
+    return {"train_minutes": minutes, "epochs": len(rows), "steps": sum(int(float(r.get("steps") or 50)) for r in rows),
+            "seed": seed, "starts": info["starts"]}
 
 
 @torch.no_grad()
@@ -109,9 +117,8 @@ def main() -> None:
         c = calib[o]
         kp = np.array([r["keypoint_error_px"] for r in c.get("estimates", [])], float).reshape(-1, 3)
         cal = json.loads((run / f"obj_{o:06d}" / "calibration.json").read_text())
-        minutes, epochs, steps = train_log(run, o)
         objects[o] = {
-            "train_minutes": minutes, "epochs": epochs, "steps": steps,
+            **train_log(run, o),
             "sigma_o": cal["sigma_o"],  # null = every axis
             "ssim": primitive_ssim(data, run, o),
             "kp_median_px": [float(np.median(kp[:, a])) if len(kp) else None for a in range(3)],
@@ -134,6 +141,12 @@ def main() -> None:
 
 def _f(v: float | None, fmt: str = ".3f") -> str:
     return "-" if v is None or not np.isfinite(v) else format(v, fmt)
+
+
+def _seed(v: dict) -> str:
+    """The chosen seed, and each start's score: '2 (0: 9.1, 1: 10.3, 2: 7.2)'."""
+    starts = ", ".join(f"{r['seed']}: {_f(r['kp_err_px'], '.1f')}" for r in v.get("starts", []))
+    return f"{v.get('seed', '-')}" + (f" ({starts})" if starts else "")
 
 
 def bars(objects: dict) -> list[tuple[str, bool]]:
@@ -168,11 +181,12 @@ def report(cfg, demo_rep: dict, objects: dict) -> str:
               "the calibration crops': sigma against keypoint error on the held-out crops sigma_o was "
               "calibrated on (model/calibrate.py; "
               + "; ".join(f"obj {o}: {v['calibration']}" for o, v in objects.items()) + ")."), ""]
-    head = ["object", "minutes", "epochs (steps)", "sigma_o (- = every axis)", "SSIM x/y/z", "kp err x/y/z px", "rho(sigma, kp err) x/y/z",
+    head = ["object", "minutes", "epochs (steps)", "seed (starts: kp err px)", "sigma_o (- = every axis)", "SSIM x/y/z", "kp err x/y/z px", "rho(sigma, kp err) x/y/z",
             "rho on the calibration crops x/y/z", "rho(norm sigma_valid, ADD(-S))"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for o, v in objects.items():
-        lines.append(f"| {o} | {v['train_minutes']:.1f} | {v['epochs']} ({v['steps']}) | {_f(v['sigma_o'], '.3g')} | "
+        lines.append(f"| {o} | {v['train_minutes']:.1f} | {v['epochs']} ({v['steps']}) | {_seed(v)} | "
+                     + f"{_f(v['sigma_o'], '.3g')} | "
                      + "/".join(_f(x, ".2f") for x in v["ssim"]) + " | "
                      + "/".join(_f(x, ".1f") for x in v["kp_median_px"]) + " | "
                      + "/".join(_f(x, ".2f") for x in v["spearman_kp"]) + " | "

@@ -1,15 +1,16 @@
 # benchmarks/learning.py: the CPU recipe (configs/model/cpu.yaml) on objects 10 (l_bracket,
-# asymmetric) and 5 (hex_nut, 6-fold symmetric), 45 min of training each on 2 cores (the
-# cosine schedule runs over the time budget, train.max_minutes; the issue allows 60, and the
-# sigma fit and the calibration come after), tested on rendered robot scans that training
-# never sees. A few path-traced images are rendered only as backgrounds for the online
+# asymmetric) and 5 (hex_nut, 6-fold symmetric), 43 min of training of the chosen seed each
+# on 2 cores (the cosine schedule runs over the time budget, train.max_minutes), after 3
+# short starts of 15 % of it (cpu.yaml's train.starts): 56 min of training per object, where
+# the issue allows 60 (the sigma fit and the calibration come after), tested on rendered
+# robot scans that training never sees. A few path-traced images are rendered only as backgrounds for the online
 # crops. Format: configs/demo/*.yaml.
 objects: [10, 5]
 train: {datagen: configs/datagen/demo-train.yaml, scenes: 8, seed: 0}
 # 8 scans: 20 and 26 placements of the two objects (2 scans held 3 of the l_bracket, too
 # few to measure a bar: their AR was 0.490 where all 8 give 0.285)
 scans: {datagen: configs/datagen/demo-train.yaml, scenes: 8, frames: 12, seed: 1000}
-model: {config: configs/model/cpu.yaml, epochs: 1000, set: [train.max_minutes=45], detections: gt, sigma_o: null,
+model: {config: configs/model/cpu.yaml, epochs: 1000, set: [train.max_minutes=43], detections: gt, sigma_o: null,
         sigma_icp: .inf}
 slam: configs/slam/default.yaml
 evaluate: {metrics: "bop,add,auc", workers: 1}

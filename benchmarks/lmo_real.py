@@ -95,7 +95,8 @@ def main() -> None:
                                      str(REPO / "configs" / "datagen" / "lmo-train.yaml"), "--resume"), ()),
         Stage("model train", "", (console_script("model"), "train", "--dataset", str(synth), "--split", "train_pbr", "--run",
                                   str(run), "--obj-ids", args.obj_ids, "--config", str(args.config), "--no-segnet",
-                                  "--resume", "--epochs", str(args.epochs), *online), ()),
+                                  "--resume", "--epochs", str(args.epochs), "--set", "train.starts=1",  # too short to part
+                                  *online), ()),
         Stage("datagen gtinfo", "", (console_script("datagen"), "gtinfo", "--dataset", str(real), "--split", "test"), ()),
         Stage("model predict", "", (console_script("model"), "predict", "--dataset", str(real), "--split", "test", "--run",
                                     str(run), "--out", str(csv), "--detections", "gt", "--sigma-o", "inf"), (csv,)),

@@ -145,6 +145,13 @@ class TrainConfig(StrictConfig):
     # cosine schedule runs over the larger of the time and step fractions, so a run ends
     # annealed at any machine speed. The sigma fit and the calibration come after, uncounted.
     max_minutes: float | None = Field(None, gt=0)
+    # Starts: train `starts` seeds (seed, seed + 1, ...) for the first `start_fraction` of the
+    # schedule each, keep the one whose keypoint error on its last training crops is lowest
+    # (the online crops are never seen twice, so this is a held-out figure) and continue it.
+    # Seeds differ more than any recipe change measured (docs/model.md, "The seed decides");
+    # the starts cost (starts - 1) * start_fraction of the run's time or steps.
+    starts: int = Field(1, ge=1)
+    start_fraction: float = Field(0.15, gt=0, lt=1)
     max_samples: int | None = Field(None, ge=1)  # cap on training crops per object (None = all)
     # Held-out crops on which sigma_o is calibrated after the last epoch and stored with the
     # weights (model.calibrate; 0 = none: `model predict` then defaults to 0.4): online

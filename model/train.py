@@ -6,6 +6,8 @@ Run folder (``--run RUN``)::
     RUN/obj_OBJID/last.pt         checkpoint after the last finished epoch (resume)
     RUN/obj_OBJID/model.pt        final weights (the object is complete)
     RUN/obj_OBJID/log.csv         per-epoch losses, keypoint error (px), mean sigma per axis
+    RUN/obj_OBJID/starts.json     the short starts' seeds and scores, the chosen seed (train.starts > 1)
+    RUN/obj_OBJID/start_SEED/     a start's last.pt and log.csv while the starts run
     RUN/obj_OBJID/sigma_fit.json   the sigma head's fit on the frozen network (train.sigma_fit.crops > 0)
     RUN/obj_OBJID/calibration.json sigma_o calibrated on held-out renders (train.calibrate > 0)
     RUN/segnet/{last,model}.pt, log.csv
@@ -24,6 +26,7 @@ import json
 import math
 import os
 import pickle
+import shutil
 import time
 from pathlib import Path
 
@@ -245,22 +248,22 @@ class CropSource:
     """
 
     def __init__(self, dataset: Path, split: str, obj_id: int, cfg: ModelConfig, start: int, world: int,
-                 rank: int) -> None:
+                 rank: int, seed: int) -> None:
         tc, dc = cfg.train, cfg.data
-        self.cfg, self.world, self.rank = cfg, world, rank
+        self.cfg, self.world, self.rank, self.seed = cfg, world, rank, seed
         batch = tc.batch_size
         self.n_online = {"dataset": 0, "online": batch, "mix": round(dc.mix * batch)}[dc.source]
         self.ds = None
         if self.n_online < batch:
-            self.ds = CropDataset(dataset, split, obj_id, dc, train=True, seed=tc.seed, max_samples=tc.max_samples)
+            self.ds = CropDataset(dataset, split, obj_id, dc, train=True, seed=seed, max_samples=tc.max_samples)
         self._stream = None
         if self.n_online > 0:
             from .online import OnlineCrops
-            crops = OnlineCrops(dataset, split, obj_id, dc, seed=tc.seed * 1009 + rank, start=start)
+            crops = OnlineCrops(dataset, split, obj_id, dc, seed=seed * 1009 + rank, start=start)
             per_rank = max(1, self.n_online // world)
             self._stream = iter(DataLoader(crops, batch_size=per_rank, num_workers=dc.workers))
         if self.ds is not None:
-            self.steps_per_epoch = len(_loader(self.ds, batch - self.n_online, 0, tc.seed, 0, world, rank))
+            self.steps_per_epoch = len(_loader(self.ds, batch - self.n_online, 0, seed, 0, world, rank))
         else:
             self.steps_per_epoch = -(-dc.online.epoch_size // batch)
 
@@ -272,67 +275,53 @@ class CropSource:
                 yield next(self._stream)
             return
         self.ds.set_epoch(epoch)
-        for b in _loader(self.ds, tc.batch_size - self.n_online, dc.workers, tc.seed, epoch, self.world, self.rank):
+        for b in _loader(self.ds, tc.batch_size - self.n_online, dc.workers, self.seed, epoch, self.world, self.rank):
             if self._stream is not None:
                 o = next(self._stream)
                 b = {k: torch.cat([b[k], o[k]]) for k in ("crop", "primitives", "keypoints")}
             yield b
 
 
-def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: Path, device: torch.device,
-                 progress: Progress | None = None) -> Path:
-    """Train (or resume) the pose network of one object.
-
-    Args:
-        dataset: dataset folder.
-        split: the training split.
-        obj_id: the object.
-        cfg: the model configuration.
-        run: the run folder.
-        device: torch device.
-        progress: progress reporter, or None.
+def _fit(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, folder: Path, device: torch.device,
+         seed: int, stop: float, task: str, progress: Progress | None) -> tuple[torch.nn.Module, list[dict], int]:
+    """Train (or resume) the epochs in ``folder`` up to the fraction ``stop`` of the schedule
+    (1 = the whole run: ``train.epochs`` steps or ``train.max_minutes``, whichever ends first).
 
     Returns:
-        The path of its ``model.pt``.
+        The network (unwrapped), the log rows of every finished epoch and their steps.
     """
     rank, world, _ = _dist()
-    odir = object_dir(run, obj_id)
-    final = odir / "model.pt"
-    if final.is_file():
-        return final
-    tc, dc, nc = cfg.train, cfg.data, cfg.net
-    torch.manual_seed(tc.seed)
-    diameter = object_diameters(dataset)[obj_id]
+    tc, nc = cfg.train, cfg.net
+    torch.manual_seed(seed)
     net = PrimA6D.from_config(nc.model_dump()).to(device)
     if nc.weights is not None:
         load_weights(net, nc.weights)
     disc = Discriminator(width=nc.width).to(device) if tc.lambda_adv > 0 else None
     opt_g = torch.optim.Adam(net.parameters(), lr=tc.lr, betas=tc.betas, weight_decay=tc.weight_decay)
     opt_d = torch.optim.Adam(disc.parameters(), lr=tc.lr, betas=tc.betas) if disc is not None else None
-    last = odir / "last.pt"
-    start, log = _restore(odir, {"model": net, "opt_g": opt_g, "disc": disc, "opt_d": opt_d})
-    source = CropSource(dataset, split, obj_id, cfg, start, world, rank)
+    start, log = _restore(folder, {"model": net, "opt_g": opt_g, "disc": disc, "opt_d": opt_d})
+    source = CropSource(dataset, split, obj_id, cfg, start, world, rank, seed)
     net, disc = _ddp(net, device, world), _ddp(disc, device, world)
-    task = f"obj {obj_id}"
     total = tc.epochs * source.steps_per_epoch
     budget = None if tc.max_minutes is None else 60.0 * tc.max_minutes  # s
     spent = sum(r["seconds"] for r in log)  # s of the finished epochs (a resumed run's too)
     done = sum(int(r.get("steps", source.steps_per_epoch)) for r in log)
     for epoch in range(start, tc.epochs):
-        if budget is not None and _broadcast(spent, device, world) >= budget:
+        reached = done / total if budget is None else max(done / total, spent / budget)
+        if _broadcast(reached, device, world) >= stop:
             break
-        tf_rng = torch.Generator().manual_seed(tc.seed * 7919 + epoch)
+        tf_rng = torch.Generator().manual_seed(seed * 7919 + epoch)
         net.train()
         sums: dict[str, float] = {}
         n_seen, n_steps, t0 = 0, 0, time.perf_counter()
         over = False
-        for step, b in enumerate(source.epoch(epoch)):
-            frac = (epoch * source.steps_per_epoch + step) / total
+        for b in source.epoch(epoch):
+            frac = (done + n_steps) / total
             if budget is not None:  # rank 0's clock decides, so every rank steps alike
                 frac = max(frac, _broadcast((spent + time.perf_counter() - t0) / budget, device, world))
-                if frac >= 1.0:
-                    over = True
-                    break
+            if frac >= stop:
+                over = True
+                break
             crop = normalize(b["crop"].to(device))
             prims, kp = b["primitives"].to(device), b["keypoints"].to(device)
             forced = tc.teacher_forcing > 0 and bool(torch.rand((), generator=tf_rng) < tc.teacher_forcing)
@@ -377,7 +366,7 @@ def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: 
             n_steps += 1
             if progress and rank == 0:  # with a budget, total = the steps it allows at this pace
                 est = total if budget is None else min(total, max(done + n_steps, round((done + n_steps) / frac)))
-                progress(task, done + n_steps, est, metrics)
+                progress(task, done + n_steps, max(done + n_steps, round(est * stop)), metrics)
         seconds = time.perf_counter() - t0
         spent, done = spent + seconds, done + n_steps
         if over and n_steps == 0:
@@ -389,29 +378,105 @@ def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: 
             ck = {"epoch": epoch, "model": _unwrap(net).state_dict(), "opt_g": opt_g.state_dict()}
             if disc is not None:
                 ck |= {"disc": _unwrap(disc).state_dict(), "opt_d": opt_d.state_dict()}
-            odir.mkdir(parents=True, exist_ok=True)
-            _save(ck, last)
-            _write_log(odir / "log.csv", log)
+            folder.mkdir(parents=True, exist_ok=True)
+            _save(ck, folder / "last.pt")
+            _write_log(folder / "log.csv", log)
         _barrier()
         if over:
             break
+    return _unwrap(net), log, done
+
+
+def start_score(log: list[dict[str, float]], epochs: int = 3) -> float:
+    """A start's score: the mean keypoint error (crop px, over the 3 axes) of its last
+    ``epochs`` logged epochs, weighted by their steps; inf for an empty log."""
+    rows = log[-epochs:]
+    w = np.array([r.get("steps", 1.0) for r in rows], dtype=float)
+    if not rows or w.sum() <= 0:
+        return math.inf
+    err = np.array([np.mean([r[f"kp_err_{a}"] for a in "xyz"]) for r in rows])
+    return float((w * err).sum() / w.sum())
+
+
+def _choose_start(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, odir: Path, device: torch.device,
+                  progress: Progress | None) -> int:
+    """Run the ``train.starts`` short starts (``odir/start_SEED``), write ``odir/starts.json``
+    and move the chosen one's checkpoint and log into ``odir``; returns its seed."""
+    rank, world, _ = _dist()
+    tc = cfg.train
+    seeds = [tc.seed + k for k in range(tc.starts)]
+    path = odir / "starts.json"
+    if path.is_file():
+        chosen = int(json.loads(path.read_text())["chosen"])
+    else:
+        rows = []
+        for k, s in enumerate(seeds):
+            _, log, steps = _fit(dataset, split, obj_id, cfg, odir / f"start_{s}", device, s, tc.start_fraction,
+                                 f"obj {obj_id} start {k + 1}/{len(seeds)}", progress)
+            rows.append({"seed": s, "kp_err_px": start_score(log), "steps": steps,
+                         "minutes": sum(r["seconds"] for r in log) / 60.0})
+        chosen = min(rows, key=lambda r: r["kp_err_px"])["seed"]
+        if rank == 0:
+            write_json(path, {"fraction": tc.start_fraction, "score": "mean kp error (px) of the last 3 epochs",
+                              "starts": _finite(rows), "chosen": chosen})
+    chosen = int(_broadcast(float(chosen), device, world))
+    if rank == 0 and (odir / f"start_{chosen}").is_dir():  # moved last, so a killed move resumes
+        for name in ("log.csv", "last.pt"):
+            if (odir / f"start_{chosen}" / name).is_file():
+                os.replace(odir / f"start_{chosen}" / name, odir / name)
+        for s in seeds:
+            shutil.rmtree(odir / f"start_{s}", ignore_errors=True)
+    _barrier()
+    return chosen
+
+
+def train_object(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, run: Path, device: torch.device,
+                 progress: Progress | None = None) -> Path:
+    """Train (or resume) the pose network of one object.
+
+    With ``train.starts`` > 1 the seed is chosen first (``_choose_start``) and its short
+    start continued; otherwise ``train.seed`` trains from scratch.
+
+    Args:
+        dataset: dataset folder.
+        split: the training split.
+        obj_id: the object.
+        cfg: the model configuration.
+        run: the run folder.
+        device: torch device.
+        progress: progress reporter, or None.
+
+    Returns:
+        The path of its ``model.pt``.
+    """
+    rank = _dist()[0]
+    odir = object_dir(run, obj_id)
+    final = odir / "model.pt"
+    if final.is_file():
+        return final
+    tc, dc, nc = cfg.train, cfg.data, cfg.net
+    diameter = object_diameters(dataset)[obj_id]
+    seed = tc.seed
+    if tc.starts > 1:
+        seed = _choose_start(dataset, split, obj_id, cfg, odir, device, progress)
+    net, log, done = _fit(dataset, split, obj_id, cfg, odir, device, seed, 1.0, f"obj {obj_id}", progress)
     if rank == 0:
         if tc.sigma_fit.crops > 0:
             from .sigma_fit import fit_sigma
 
-            fit = fit_sigma(_unwrap(net), dataset, split, obj_id, dc, tc.sigma_fit, tc.kp_scale, tc.kp_beta, tc.seed,
+            fit = fit_sigma(net, dataset, split, obj_id, dc, tc.sigma_fit, tc.kp_scale, tc.kp_beta, tc.seed,
                             device, progress)
             write_json(odir / "sigma_fit.json", fit)
         sigma_o = None
         if tc.calibrate > 0:
             from .calibrate import calibrate
 
-            cal = calibrate(_unwrap(net), dataset, calibration_split(cfg, split), obj_id, dc, tc.calibrate, tc.seed,
+            cal = calibrate(net, dataset, calibration_split(cfg, split), obj_id, dc, tc.calibrate, tc.seed,
                             device, progress, source=tc.calibrate_on)
             sigma_o = cal["sigma_o"]
             write_json(odir / "calibration.json", _finite(cal))
-        _save({"model": _unwrap(net).state_dict(), "net": json.loads(nc.model_dump_json()), "obj_id": obj_id,
-               "diameter": diameter, "epochs": len(log), "steps": done, "crop_size": dc.crop_size,
+        _save({"model": net.state_dict(), "net": json.loads(nc.model_dump_json()), "obj_id": obj_id,
+               "diameter": diameter, "epochs": len(log), "steps": done, "seed": seed, "crop_size": dc.crop_size,
                "box_scale": dc.box_scale, "kp_scale": tc.kp_scale, "sigma_o": sigma_o}, final)
     _barrier()
     return final

@@ -3,6 +3,7 @@ run folder, resume after an interruption, results readable by evaluation, clear 
 
 from __future__ import annotations
 
+import json
 import re
 import subprocess
 from pathlib import Path
@@ -105,6 +106,34 @@ def test_a_time_budget_ends_training_annealed_and_a_resume_trains_no_further(cro
     again = T.load_checkpoint(d / "model.pt")["model"]
     for k, v in last["model"].items():
         assert torch.equal(v, again[k]), k
+
+
+def test_starts_keep_the_seed_with_the_lowest_keypoint_error_and_continue_it(crop_set, tmp_path):
+    """Two starts of half the schedule each: the chosen one is the lowest-scoring seed, and
+    continuing it gives the weights of a plain run with that seed (a start is the first part
+    of the same schedule, and a resume reproduces a straight run)."""
+    over = {"train.epochs": 2, "seg.enabled": False, "train.max_samples": 6}
+    cfg = load_config(TINY, **over, **{"train.starts": 2, "train.start_fraction": 0.5})
+    dev = torch.device("cpu")
+    T.init_run(tmp_path / "s", crop_set, "train_pbr", [10], cfg, resume=False)
+    T.train_object(crop_set, "train_pbr", 10, cfg, tmp_path / "s", dev)
+    d = T.object_dir(tmp_path / "s", 10)
+    info = json.loads((d / "starts.json").read_text())
+    scores = {r["seed"]: r["kp_err_px"] for r in info["starts"]}
+    assert sorted(scores) == [0, 1] and info["chosen"] == min(scores, key=scores.get)
+    assert all(r["steps"] > 0 for r in info["starts"])
+    assert not list(d.glob("start_*"))
+    log = T._read_log(d / "log.csv")
+    assert len(log) == 2  # the start's epoch, carried over, and the continued one
+    assert np.mean([log[0][f"kp_err_{a}"] for a in "xyz"]) == pytest.approx(scores[info["chosen"]])
+    final = T.load_checkpoint(d / "model.pt")
+    assert final["seed"] == info["chosen"]
+    plain = load_config(TINY, **over, **{"train.seed": info["chosen"]})
+    T.init_run(tmp_path / "p", crop_set, "train_pbr", [10], plain, resume=False)
+    T.train_object(crop_set, "train_pbr", 10, plain, tmp_path / "p", dev)
+    ref = T.load_checkpoint(T.object_dir(tmp_path / "p", 10) / "model.pt")["model"]
+    for k, v in ref.items():
+        assert torch.allclose(v.float(), final["model"][k].float(), atol=1e-5), k
 
 
 def _write_all_targets(dataset: Path, split: str, path: Path) -> None:
