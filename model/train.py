@@ -387,7 +387,7 @@ def _fit(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, folder: Path,
     return _unwrap(net), log, done
 
 
-def start_score(log: list[dict[str, float]], epochs: int = 3) -> float:
+def _start_score(log: list[dict[str, float]], epochs: int = 3) -> float:
     """A start's score: the mean keypoint error (crop px, over the 3 axes) of its last
     ``epochs`` logged epochs, weighted by their steps; inf for an empty log."""
     rows = log[-epochs:]
@@ -413,7 +413,7 @@ def _choose_start(dataset: Path, split: str, obj_id: int, cfg: ModelConfig, odir
         for k, s in enumerate(seeds):
             _, log, steps = _fit(dataset, split, obj_id, cfg, odir / f"start_{s}", device, s, tc.start_fraction,
                                  f"obj {obj_id} start {k + 1}/{len(seeds)}", progress)
-            rows.append({"seed": s, "kp_err_px": start_score(log), "steps": steps,
+            rows.append({"seed": s, "kp_err_px": _start_score(log), "steps": steps,
                          "minutes": sum(r["seconds"] for r in log) / 60.0})
         chosen = min(rows, key=lambda r: r["kp_err_px"])["seed"]
         if rank == 0:
