@@ -10,6 +10,10 @@ train: {datagen: configs/datagen/demo-train.yaml, scenes: 8, seed: 0}
 # 8 scans: 20 and 26 placements of the two objects (2 scans held 3 of the l_bracket, too
 # few to measure a bar: their AR was 0.490 where all 8 give 0.285)
 scans: {datagen: configs/datagen/demo-train.yaml, scenes: 8, frames: 12, seed: 1000}
+# sigma_o chosen again after training on 40 held-out path-traced scenes (200 images, never
+# a background patch), at most 512 instances per object: the 8 training scenes held 117 of
+# the hex nut, too few to tell its every-axis score (0.310) from its best threshold's (0.308)
+calibration: {datagen: configs/datagen/demo-train.yaml, scenes: 40, seed: 2000, crops: 512}
 model: {config: configs/model/cpu.yaml, epochs: 1000, set: [train.max_minutes=43], detections: gt, sigma_o: null,
         sigma_icp: .inf}
 slam: configs/slam/default.yaml

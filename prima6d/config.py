@@ -37,6 +37,19 @@ class Scans(StrictConfig):
     seed: int = 1000  # apart from the training scenes' seeds
 
 
+class Calibration(StrictConfig):
+    """Held-out path-traced images (``datagen render``, split val_pbr) on which ``model
+    calibrate`` chooses sigma_o again after training: images that training never saw, not
+    even as background patches, and as many as the threshold needs, without retraining.
+    ``scenes`` 0: no such stage; the threshold ``model train`` calibrated stands."""
+
+    datagen: Path = Path("configs/datagen/demo-train.yaml")
+    scenes: int = Field(0, ge=0)
+    images_per_scene: int | None = Field(None, ge=1)  # None = the datagen config's
+    seed: int = 2000  # apart from the training scenes' and the scans' seeds
+    crops: int | None = Field(None, ge=1)  # at most; None = the run's train.calibrate
+
+
 class Model(StrictConfig):
     """``model train`` and ``model predict``."""
 
@@ -66,6 +79,7 @@ class DemoConfig(StrictConfig):
     objects: list[int] = Field([10, 5], min_length=1)  # built-in object ids
     train: TrainData = TrainData()
     scans: Scans = Scans()
+    calibration: Calibration = Calibration()
     model: Model = Model()
     slam: Path = Path("configs/slam/default.yaml")
     evaluate: Evaluate = Evaluate()

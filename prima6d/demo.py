@@ -6,6 +6,8 @@ and its own progress bar shows while it runs):
 1. ``datagen render``   training images with primitives   -> ``OUT/builtin/train_pbr``
 2. ``datagen scan``     robot-arm scan sequences          -> ``OUT/builtin/test``
 3. ``model train``      one pose network per object       -> ``OUT/run``
+   (with ``calibration.scenes`` > 0, before it ``datagen render`` of held-out images ->
+   ``OUT/builtin/val_pbr``, and after it ``model calibrate`` on them: sigma_o in ``OUT/run``)
 4. ``model predict``    single view, RGB only             -> ``OUT/results/prima6drgb_builtin-test.csv``
 5. ``model predict``    single view, RGB + ICP on depth   -> ``OUT/results/prima6drgbd_builtin-test.csv``
 6. ``slam refine``      graph optimization of 4           -> ``OUT/results/slamrgb_builtin-test.csv``
@@ -56,6 +58,7 @@ __all__ = ["CHAINS", "COLUMNS", "DATASET", "FULL", "ROWS", "Stage", "StageError"
            "result_path", "run", "sample_figure"]
 
 DATASET = "builtin"  # the dataset folder's name, and so the DATASET of the result file names
+CALIBRATION_SPLIT = "val_pbr"  # the held-out images of cfg.calibration
 #: (single-view method, its refined method, ICP on depth, measurements) of the two chains
 CHAINS = (("prima6drgb", "slamrgb", False, "RGB"), ("prima6drgbd", "slamrgbd", True, "RGB-D (ICP)"))
 #: (result method, measurements, optimization) of the table's rows
@@ -122,6 +125,20 @@ def plan(cfg: DemoConfig, out: Path) -> list[Stage]:
                "--segnet" if m.detections == "segnet" else "--no-segnet", "--resume"),
               (run / "run.json",)),
     ]
+    cal = cfg.calibration
+    if cal.scenes:
+        cipc = ["--images-per-scene", str(cal.images_per_scene)] if cal.images_per_scene else []
+        stages.insert(2, Stage(
+            "render-calibration", "held-out images for sigma_o (datagen render)",
+            (console_script("datagen"), "render", "--objects", "builtin", *ids, "--dataset", str(data), "--split",
+             CALIBRATION_SPLIT, "--scenes", str(cal.scenes), *cipc, "--config", str(cal.datagen), *size,
+             "--seed", str(cal.seed), "--resume"),
+            (data / CALIBRATION_SPLIT,)))
+        stages.append(Stage(
+            "calibrate", "sigma_o on the held-out images (model calibrate)",
+            (console_script("model"), "calibrate", "--dataset", str(data), "--run", str(run), "--split",
+             CALIBRATION_SPLIT, *(["--crops", str(cal.crops)] if cal.crops else [])),
+            tuple(run / f"obj_{o:06d}" / "calibration.json" for o in cfg.objects)))
     stages += [predict_stage(cfg, out, single, m.sigma_o, icp) for single, _, icp, _ in CHAINS]
     if full_axis_run(cfg):
         stages.append(predict_stage(cfg, out, FULL, math.inf))

@@ -13,7 +13,7 @@ from PIL import Image
 
 from evaluation.bop import read_results
 from prima6d.config import load_config
-from prima6d.demo import COLUMNS, FULL, ROWS, plan, result_path
+from prima6d.demo import CALIBRATION_SPLIT, COLUMNS, FULL, ROWS, plan, result_path
 from tests.cli import run
 
 REPO = Path(__file__).resolve().parents[2]
@@ -92,6 +92,31 @@ def test_the_table_reports_the_scores_of_each_result_file(demo_run):
             assert o["ar"][m] == per.get(str(o["obj_id"]), {}).get("bop19_average_recall")
         assert all(r is None or -1.0 <= r <= 1.0 for r in o["rho"])
     assert "AR RGB every axis" in md and "rho(sigma, kp error)" in md
+
+
+def test_held_out_images_choose_sigma_o_again_after_training(demo_run):
+    """quick.yaml's calibration section: one scene of 2 images in val_pbr, apart from the
+    training split, and ``model calibrate`` on at most 8 of its instances after training:
+    the threshold in each model.pt is the one chosen there."""
+    import torch
+
+    out, _ = demo_run
+    cfg = load_config(QUICK)
+    names = [s.name for s in plan(cfg, out)]
+    assert names.index("render-calibration") < names.index("train") < names.index("calibrate")
+    assert names.index("calibrate") < names.index("predict-prima6drgb")
+    val = out / "builtin" / CALIBRATION_SPLIT
+    assert sorted(p.name for p in val.iterdir()) == ["000000"]
+    assert len(list((val / "000000" / "rgb").iterdir())) == 2
+    for o in cfg.objects:
+        odir = out / "run" / f"obj_{o:06d}"
+        cal = json.loads((odir / "calibration.json").read_text())
+        assert cal["split"] == CALIBRATION_SPLIT and cal["source"] == "dataset" and 1 <= cal["n"] <= 8
+        stored = torch.load(odir / "model.pt", map_location="cpu", weights_only=False)["sigma_o"]
+        assert stored == cal["sigma_o"] or (cal["sigma_o"] is None and math.isinf(stored))
+    # without the section (default.yaml) there is neither stage
+    default = [s.name for s in plan(load_config(REPO / "configs" / "demo" / "default.yaml"), out)]
+    assert "render-calibration" not in default and "calibrate" not in default
 
 
 def test_a_second_run_reuses_every_stage(demo_run):
