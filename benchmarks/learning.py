@@ -9,9 +9,10 @@ The config is a ``prima6d demo`` config (configs/demo/*.yaml format). Steps:
    source), rendered robot scans of objects 10 (l_bracket, asymmetric) and 5 (hex_nut,
    6-fold symmetric) that training never sees (``datagen scan``, split test), ``model
    train`` with the config's model recipe (``configs/model/cpu.yaml``: crops rendered on
-   the fly; sigma_o calibrated on the path-traced training images, which are never a
-   training crop), ``model predict`` with GT detections (RGB, and RGB + ICP on depth) at
-   the calibrated sigma_o stored with the weights, ``slam refine`` of both, ``evaluate``;
+   the fly), ``model calibrate`` of sigma_o on held-out path-traced scenes (the config's
+   ``calibration`` section: ``datagen render`` of split val_pbr), ``model predict`` with
+   GT detections (RGB, and RGB + ICP on depth) at the calibrated sigma_o stored with the
+   weights, ``slam refine`` of both, ``evaluate``;
 2. full axis: the demo's every-axis stage (``model predict --sigma-o inf``), scored the same way;
 3. per object, on the test crops (GT visible boxes, as predict crops them): the SSIM of each
    predicted primitive image against the rendered one (scikit-image, RGB, data range 1);
