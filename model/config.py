@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from datagen.config import MaterialConfig, Range
 from prima6d_common.config import ConfigError, StrictConfig, load_yaml
@@ -44,10 +44,6 @@ class OnlineConfig(StrictConfig):
     distance: Range = (350.0, 700.0)  # mm, depth (camera z) of the model origin
     rotation: Literal["uniform", "stable"] = "uniform"  # uniform on SO(3), or stable poses seen from above
     elevation: Range = (20.0, 85.0)  # deg, camera elevation over the resting object (rotation: stable)
-    # Symmetric objects: "canonical" renders each sampled pose as the representative of its
-    # symmetry class that faces the camera (evaluation.geometry.symmetry.canonical_rotations),
-    # so primitive and keypoint targets follow from the crop; "raw" keeps the sampled rotation.
-    symmetry: Literal["canonical", "raw"] = "canonical"
     # Antialiasing: the sheet is drawn at this factor of width and height (one sample per
     # pixel) and box-filtered down; 1 = none. (Four samples per pixel at 2, as 4x MSAA.)
     supersample: int = Field(2, ge=1, le=4)
@@ -82,12 +78,30 @@ class DataConfig(StrictConfig):
     min_px: int = Field(64, ge=1)  # visible pixels, likewise
     augment: Path | None = Path("configs/augment/default.yaml")  # null = no augmentation
     workers: int = Field(0, ge=0)  # DataLoader worker processes
+    # Targets of symmetric objects, every source: "canonical" takes the representative of
+    # the pose's symmetry class that faces the camera
+    # (evaluation.geometry.symmetry.canonical_rotations), so primitive and keypoint targets
+    # follow from the crop (online: rendered at it; dataset: the primitives rasterized
+    # again at it, in the crop's camera); "raw" keeps the pose (online: as sampled;
+    # dataset: the GT pose and its primitive images on disk; the paper's).
+    symmetry: Literal["canonical", "raw"] = "canonical"
     # Where crops come from: "dataset" (the BOP split of --dataset: rendered, or real after
     # `datagen primitives`), "online" (rendered on the fly, see OnlineConfig) or "mix"
     # (a fraction `mix` of every batch online, the rest from the dataset).
     source: Literal["dataset", "online", "mix"] = "dataset"
     mix: float = Field(0.5, ge=0, le=1)
     online: OnlineConfig = OnlineConfig()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _symmetry_moved(cls, v: object) -> object:
+        """Run folders made before ``symmetry`` applied to every source hold
+        ``online.symmetry``; it read as that source's targets, the dataset's were raw."""
+        if isinstance(v, dict) and isinstance(v.get("online"), dict) and "symmetry" in v["online"]:
+            online = dict(v["online"])
+            old = online.pop("symmetry")
+            v = {"symmetry": "raw" if v.get("source", "dataset") == "dataset" else old, **v, "online": online}
+        return v
 
 
 class NetConfig(StrictConfig):

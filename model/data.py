@@ -39,6 +39,7 @@ from evaluation.bop import (
 )
 from evaluation.errors import project, transform
 from evaluation.geometry.primitive import keypoints_3d
+from evaluation.geometry.symmetry import canonical_rotations, symmetry_transforms
 
 from .config import DataConfig
 from .crop import crop_box, crop_image, to_crop
@@ -130,6 +131,22 @@ def check_primitives(dataset: str | Path, split: str, instances: list[Instance])
                     f"`datagen primitives --dataset {dataset} --split {split}`")
 
 
+def crop_camera(K: np.ndarray, box: np.ndarray, size: int) -> np.ndarray:
+    """The camera whose image is the crop: ``K`` followed by :func:`model.crop.to_crop`.
+
+    Args:
+        K: (3, 3) intrinsic matrix of the full image, px.
+        box: crop box ``(u0, v0, side)``, px.
+        size: crop side, px.
+
+    Returns:
+        (3, 3) intrinsic matrix, crop px.
+    """
+    u0, v0, side = (float(v) for v in box)
+    s = size / side
+    return np.array([[s, 0.0, -s * u0], [0.0, s, -s * v0], [0.0, 0.0, 1.0]]) @ np.asarray(K, np.float64)
+
+
 def keypoint_targets(R: np.ndarray, t: np.ndarray, K: np.ndarray, diameter: float, box: np.ndarray,
                      size: int) -> np.ndarray:
     """Primitive keypoints of a pose in crop pixels.
@@ -191,10 +208,10 @@ class CropDataset(Dataset):
                  seed: int = 0, max_samples: int | None = None) -> None:
         self.dataset, self.split, self.obj_id = Path(dataset), split, obj_id
         self.cfg, self.train, self.seed, self.epoch = cfg, train, seed, 0
-        diam = object_diameters(dataset)
-        if obj_id not in diam:
+        infos = read_models_info(models_dir(dataset) / "models_info.json")
+        if obj_id not in infos:
             raise KeyError(f"{models_dir(dataset) / 'models_info.json'}: unknown object id {obj_id}")
-        self.diameter = diam[obj_id]
+        self.diameter = infos[obj_id].diameter
         self.instances = index_instances(dataset, split, [obj_id], cfg.min_visib_fract, cfg.min_px)
         if not self.instances:
             raise FormatError(split_dir(dataset, split), None,
@@ -202,7 +219,12 @@ class CropDataset(Dataset):
         if max_samples is not None and len(self.instances) > max_samples:
             keep = np.random.default_rng(seed).choice(len(self.instances), max_samples, replace=False)
             self.instances = [self.instances[i] for i in sorted(keep)]
-        check_primitives(dataset, split, self.instances)
+        self.symmetries = None
+        if cfg.symmetry == "canonical" and infos[obj_id].is_symmetric:
+            self.symmetries = symmetry_transforms(infos[obj_id])[0]
+        else:
+            check_primitives(dataset, split, self.instances)
+        self._labeler = None  # made on first use, in the worker process
         self.augment = load_augmenter(cfg.augment) if train else None
 
     def set_epoch(self, epoch: int) -> None:
@@ -221,10 +243,35 @@ class CropDataset(Dataset):
             mask = crop_image(read_mask(image_path(inst.scene, "mask_visib", inst.im_id, inst.gt_id))
                               .astype(np.uint8), box, S, nearest=True) > 0
             rgb = self.augment(rgb, mask, rng)
-        prims = np.stack([crop_image(read_primitive(image_path(inst.scene, f"primitive_{a}", inst.im_id,
-                                                                 inst.gt_id)), box, S) for a in AXES])
-        kp = keypoint_targets(inst.R, inst.t, inst.K, self.diameter, box, S)
+        if self.symmetries is None:
+            prims = np.stack([crop_image(read_primitive(image_path(inst.scene, f"primitive_{a}", inst.im_id,
+                                                                     inst.gt_id)), box, S) for a in AXES])
+            R = inst.R
+        else:
+            R = canonical_rotations(inst.R[None], self.symmetries, inst.t[None])[0]
+            prims = self.primitives_at(R, inst.t, crop_camera(inst.K, box, S))
+        kp = keypoint_targets(R, inst.t, inst.K, self.diameter, box, S)
         return crop_item(rgb, prims, kp, box, i)
+
+    def primitives_at(self, R: np.ndarray, t: np.ndarray, K: np.ndarray) -> np.ndarray:
+        """The three primitive images of the object at a pose, rasterized at crop size
+        (:meth:`datagen.labels.Labeler.primitive_images`: the geometry of ``datagen render``'s).
+
+        Args:
+            R: (3, 3) model-to-camera rotation.
+            t: (3,) mm.
+            K: (3, 3) the crop's camera, px (:func:`crop_camera`).
+
+        Returns:
+            (3, S, S, 3) uint8.
+        """
+        if self._labeler is None:
+            from datagen.labels import Labeler
+
+            S = self.cfg.crop_size
+            self._labeler = Labeler(S, S)
+            self._labeler.add_primitive(self.obj_id, self.diameter)
+        return self._labeler.primitive_images(self.obj_id, R, t, K)
 
 
 def class_map(scene: Path, im_id: int, obj_ids: list[int], gts: list, shape: tuple[int, int]) -> np.ndarray:

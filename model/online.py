@@ -784,7 +784,7 @@ class OnlineCrops(IterableDataset):
             raise KeyError(f"{mdir / 'models_info.json'}: unknown object id {obj_id}")
         self.diameter = info[obj_id].diameter
         self.symmetries = None
-        if cfg.online.symmetry == "canonical" and info[obj_id].is_symmetric:
+        if cfg.symmetry == "canonical" and info[obj_id].is_symmetric:
             self.symmetries = symmetry_transforms(info[obj_id])[0]
         self.mesh_path = bop.model_path(mdir, obj_id)
         if not self.mesh_path.is_file():

@@ -11,7 +11,7 @@ import pytest
 from evaluation.bop import image_path, read_rgb
 from model.config import DataConfig
 from model.crop import crop_box, crop_image, to_crop, to_image
-from model.data import CropDataset, MissingPrimitivesError, SegDataset
+from model.data import CropDataset, MissingPrimitivesError, SegDataset, crop_camera
 
 from .conftest import OBJ_IDS
 
@@ -79,6 +79,78 @@ def test_keypoint_targets_outline_the_primitive_images(crop_set, obj_id):
             # the bar's own colour is where the bar is
             colour = prims[a][a] > 0.5
             assert (colour & drawn).sum() >= 0.5 * drawn.sum()
+
+
+def test_the_crop_camera_rasterizes_what_the_cropped_primitive_images_show(crop_set):
+    """Primitives rasterized in the crop's camera (crop_camera) against datagen render's
+    full-image primitives cropped (bilinear): the same pixels but within one full-image
+    pixel (side / 64 of the crop, + 1) of an edge, for every instance and axis of the hex
+    nut, at the raw GT pose."""
+    ds = CropDataset(crop_set, "train_pbr", 5, DataConfig(augment=None, min_visib_fract=0.1, symmetry="raw"),
+                     train=True, seed=3)
+    for i in range(len(ds)):
+        item, inst = ds[i], ds.instances[i]
+        box = item["box"].numpy()
+        tol = int(np.ceil(64 / float(box[2]))) + 1
+        kernel = np.ones((2 * tol + 1, 2 * tol + 1), np.uint8)
+        drawn = ds.primitives_at(inst.R, inst.t, crop_camera(inst.K, box, 64))  # (3, 64, 64, 3) uint8
+        h, w = read_rgb(image_path(inst.scene, "rgb", inst.im_id)).shape[:2]
+        in_image = crop_image(np.ones((h, w), np.uint8), box, 64, nearest=True) > 0
+        in_image = cv2.erode(in_image.astype(np.uint8), kernel) > 0
+        for a in range(3):
+            cropped = item["primitives"][a].numpy().max(0) > 0.5
+            mine = (drawn[a].max(-1) > 127).astype(np.uint8)
+            edges = (cv2.dilate(mine, kernel) > 0) & ~(cv2.erode(mine, kernel) > 0)
+            differ = (cropped ^ (mine > 0)) & in_image & ~edges
+            assert mine.sum() > 0 and not differ.any(), (i, a, int(differ.sum()))
+
+
+def test_the_crop_camera_of_a_64_px_box_is_a_shift_of_the_image_camera(crop_set):
+    """A box of side 64 at integer (u0, v0): the crop is a pixel shift of the image
+    (scale 1), so the primitives rasterized in the crop camera equal those rasterized in
+    the image camera and shifted, pixel for pixel."""
+    from datagen.labels import Labeler
+
+    ds = CropDataset(crop_set, "train_pbr", 10, DataConfig(augment=None, min_visib_fract=0.1), train=False)
+    inst = ds.instances[0]
+    h, w = read_rgb(image_path(inst.scene, "rgb", inst.im_id)).shape[:2]
+    full = Labeler(w, h)
+    full.add_primitive(10, ds.diameter)
+    image = full.primitive_images(10, inst.R, inst.t, inst.K)  # (3, h, w, 3)
+    x, y, bw, bh = inst.bbox_visib
+    box = np.array([float(x + bw // 2 - 32), float(y + bh // 2 - 32), 64.0])
+    shifted = np.stack([crop_image(image[a], box, 64) for a in range(3)])
+    mine = ds.primitives_at(inst.R, inst.t, crop_camera(inst.K, box, 64))
+    assert mine.max() > 0 and np.array_equal(mine, shifted)
+
+
+def test_canonical_targets_of_a_symmetric_object_do_not_depend_on_its_twin_pose(crop_set):
+    """The hex nut's GT rotation replaced by each of its symmetric twins R S_k (the same
+    surface, so the same image): symmetry canonical gives the same primitive images and
+    keypoints for every twin, raw gives other ones (the twins' primitives differ)."""
+    import dataclasses
+
+    from evaluation.bop import read_models_info
+    from evaluation.geometry.symmetry import symmetry_transforms
+
+    info = read_models_info(crop_set / "models" / "models_info.json")[5]
+    sym_R = symmetry_transforms(info)[0]
+    assert len(sym_R) == 6
+    for mode in ("canonical", "raw"):
+        ds = CropDataset(crop_set, "train_pbr", 5, DataConfig(augment=None, min_visib_fract=0.1, symmetry=mode),
+                         train=False)
+        inst = ds.instances[0]
+        items = []
+        for S in sym_R:
+            ds.instances[0] = dataclasses.replace(inst, R=inst.R @ S)
+            items.append(ds[0] if mode == "canonical" else ds.primitives_at(
+                inst.R @ S, inst.t, crop_camera(inst.K, ds[0]["box"].numpy(), 64)))
+        if mode == "canonical":
+            for it in items[1:]:
+                assert np.array_equal(it["primitives"].numpy(), items[0]["primitives"].numpy())
+                assert np.allclose(it["keypoints"].numpy(), items[0]["keypoints"].numpy(), atol=1e-3)
+        else:
+            assert sum(not np.array_equal(it, items[0]) for it in items[1:]) >= 4
 
 
 def test_jitter_and_augmentation_depend_on_seed_epoch_and_index_only(crop_set):

@@ -273,7 +273,7 @@ def test_symmetric_objects_are_rendered_as_their_canonical_representative(symmet
 
     S = axis_angle_to_matrix(np.array([0.0, 0, 1]), np.arange(6) * np.pi / 3)
     items = list(itertools.islice(iter(OnlineCrops(BUILTIN, "train_pbr", 5, _online_cfg(
-        **{"data.online.symmetry": symmetry}), seed=4)), 24))
+        **{"data.symmetry": symmetry}), seed=4)), 24))
     R = np.stack([it["R"].numpy() for it in items])
     t = np.stack([it["t"].numpy() for it in items])
     same = np.abs(canonical_rotations(R, S, t) - R).max(axis=(1, 2)) < 1e-9
