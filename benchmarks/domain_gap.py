@@ -33,22 +33,17 @@ sys.path.insert(0, str(REPO))
 from evaluation import bop
 from evaluation.calibration import keypoint_errors
 from evaluation.geometry.symmetry import symmetry_transforms
-from model.calibrate import BATCH, dataset_crops, online_crops
+from model.calibrate import dataset_crops, network_outputs, online_crops
 from model.config import ModelConfig
 from model.crop import to_image
-from model.nets import normalize
 from model.predict import net_from_checkpoint, read_run
 from model.train import load_checkpoint, object_dir
 
 
-@torch.no_grad()
 def median_errors(net: torch.nn.Module, items: list[dict], info: bop.ModelInfo, crop_size: int) -> np.ndarray:
     """(3,) median keypoint error per axis, image px, of ``net`` on crop items
     (``model.calibrate`` item dicts)."""
-    net.eval()
-    kps = [net(normalize(torch.stack([it["crop"] for it in items[i:i + BATCH]])))["keypoints"].numpy()
-           for i in range(0, len(items), BATCH)]
-    kp = np.concatenate(kps).astype(np.float64)
+    kp, _ = network_outputs(net, items)
     sym_R, sym_t = symmetry_transforms(info)
     err = np.array([keypoint_errors(to_image(kp[j], it["box"], crop_size), it["R"], it["t"], it["K"],
                                     info.diameter, sym_R, sym_t) for j, it in enumerate(items)])

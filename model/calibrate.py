@@ -181,6 +181,23 @@ def dataset_crops(dataset: str | Path, split: str, obj_id: int, cfg: DataConfig,
 
 
 @torch.no_grad()
+def network_outputs(net: PrimA6D, items: list[dict], device: torch.device | str = "cpu"
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The network's keypoints (n, 3, 14, 2) crop px and sigmas (n, 3) on crop items
+    (:func:`online_crops`, :func:`dataset_crops`), in eval mode, in batches of ``BATCH``."""
+    was_training = net.training
+    net.eval()
+    kps, sigmas = [], []
+    for i in range(0, len(items), BATCH):
+        x = torch.stack([it["crop"] for it in items[i:i + BATCH]]).to(device)
+        out = net(normalize(x))
+        kps.append(out["keypoints"].cpu().numpy().astype(np.float64))
+        sigmas.append(out["log_sigma"].exp().cpu().numpy().astype(np.float64))
+    net.train(was_training)
+    return np.concatenate(kps), np.concatenate(sigmas)
+
+
+@torch.no_grad()
 def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: DataConfig, n: int = 256,
               seed: int = 0, device: torch.device | str = "cpu",
               progress: ProgressCallback | None = None, fit: str = POSE_FIT, source: str = "online") -> dict:
@@ -218,16 +235,7 @@ def calibrate(net: PrimA6D, dataset: str | Path, split: str, obj_id: int, cfg: D
     sym_R, sym_t = symmetry_transforms(info)
     pts = np.asarray(bop.load_model(bop.model_path(bop.models_dir(dataset, eval_models=True), obj_id)).vertices)
     hull = hull_points(pts)
-    was_training = net.training
-    net.eval()
-    kps, sigmas = [], []
-    for i in range(0, len(items), BATCH):
-        x = torch.stack([it["crop"] for it in items[i:i + BATCH]]).to(device)
-        out = net(normalize(x))
-        kps.append(out["keypoints"].cpu().numpy().astype(np.float64))
-        sigmas.append(out["log_sigma"].exp().cpu().numpy().astype(np.float64))
-    net.train(was_training)
-    kp, sigma = np.concatenate(kps), np.concatenate(sigmas)
+    kp, sigma = network_outputs(net, items, device)
     kp_img = [to_image(kp[j], it["box"], cfg.crop_size) for j, it in enumerate(items)]
     rows = []
     thresholds = candidates(sigma)

@@ -37,15 +37,13 @@ class Scans(StrictConfig):
     seed: int = 1000  # apart from the training scenes' seeds
 
 
-class Calibration(StrictConfig):
+class Calibration(TrainData):
     """Held-out path-traced images (``datagen render``, split val_pbr) on which ``model
     calibrate`` chooses sigma_o again after training: images that training never saw, not
     even as background patches, and as many as the threshold needs, without retraining.
     ``scenes`` 0: no such stage; the threshold ``model train`` calibrated stands."""
 
-    datagen: Path = Path("configs/datagen/demo-train.yaml")
     scenes: int = Field(0, ge=0)
-    images_per_scene: int | None = Field(None, ge=1)  # None = the datagen config's
     seed: int = 2000  # apart from the training scenes' and the scans' seeds
     crops: int | None = Field(None, ge=1)  # at most; None = the run's train.calibrate
 

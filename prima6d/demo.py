@@ -51,7 +51,7 @@ from evaluation.bop import atomic_path
 from evaluation.bop.atomic import write_text
 from prima6d_common.tmpfiles import clean_stale
 
-from .config import DemoConfig
+from .config import DemoConfig, TrainData
 
 __all__ = ["CHAINS", "COLUMNS", "DATASET", "FULL", "ROWS", "Stage", "StageError", "console_script",
            "evaluate_stage", "every_axis_method", "execute", "full_axis_run", "object_table", "plan", "predict_stage", "report",
@@ -104,14 +104,16 @@ def plan(cfg: DemoConfig, out: Path) -> list[Stage]:
     size = [*(["--width", str(cfg.width)] if cfg.width else []),
             *(["--height", str(cfg.height)] if cfg.height else []),
             *(["--spp", str(cfg.spp)] if cfg.spp else [])]
-    tr, sc, m = cfg.train, cfg.scans, cfg.model
-    ipc = ["--images-per-scene", str(tr.images_per_scene)] if tr.images_per_scene else []
+    sc, m = cfg.scans, cfg.model
+
+    def render(split: str, tr: TrainData) -> tuple[str, ...]:
+        ipc = ["--images-per-scene", str(tr.images_per_scene)] if tr.images_per_scene else []
+        return (console_script("datagen"), "render", "--objects", "builtin", *ids, "--dataset", str(data),
+                "--split", split, "--scenes", str(tr.scenes), *ipc, "--config", str(tr.datagen), *size,
+                "--seed", str(tr.seed), "--resume")
+
     stages = [
-        Stage("render", "training images (datagen render)",
-              (console_script("datagen"), "render", "--objects", "builtin", *ids, "--dataset", str(data), "--split",
-               "train_pbr", "--scenes", str(tr.scenes), *ipc, "--config", str(tr.datagen), *size,
-               "--seed", str(tr.seed), "--resume"),
-              (data / "train_pbr",)),
+        Stage("render", "training images (datagen render)", render("train_pbr", cfg.train), (data / "train_pbr",)),
         Stage("scan", "robot scan sequences (datagen scan)",
               (console_script("datagen"), "scan", "--objects", "builtin", *ids, "--dataset", str(data), "--split", "test",
                "--scenes", str(sc.scenes), "--frames", str(sc.frames), "--config", str(sc.datagen), *size,
@@ -127,13 +129,8 @@ def plan(cfg: DemoConfig, out: Path) -> list[Stage]:
     ]
     cal = cfg.calibration
     if cal.scenes:
-        cipc = ["--images-per-scene", str(cal.images_per_scene)] if cal.images_per_scene else []
-        stages.insert(2, Stage(
-            "render-calibration", "held-out images for sigma_o (datagen render)",
-            (console_script("datagen"), "render", "--objects", "builtin", *ids, "--dataset", str(data), "--split",
-             CALIBRATION_SPLIT, "--scenes", str(cal.scenes), *cipc, "--config", str(cal.datagen), *size,
-             "--seed", str(cal.seed), "--resume"),
-            (data / CALIBRATION_SPLIT,)))
+        stages.insert(2, Stage("render-calibration", "held-out images for sigma_o (datagen render)",
+                               render(CALIBRATION_SPLIT, cal), (data / CALIBRATION_SPLIT,)))
         stages.append(Stage(
             "calibrate", "sigma_o on the held-out images (model calibrate)",
             (console_script("model"), "calibrate", "--dataset", str(data), "--run", str(run), "--split",

@@ -25,7 +25,7 @@ class Given(torch.nn.Module):
     def forward(self, x: torch.Tensor) -> dict:
         out = self.kps[self.i:self.i + len(x)]
         self.i += len(x)
-        return {"keypoints": out}
+        return {"keypoints": out, "log_sigma": torch.zeros(len(x), 3)}
 
 
 def test_median_error_of_shifted_keypoints_is_the_shift_in_image_px():
