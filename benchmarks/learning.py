@@ -5,12 +5,13 @@
 
 The config is a ``prima6d demo`` config (configs/demo/*.yaml format). Steps:
 
-1. the demo's stages (prima6d/demo.py): a few path-traced images (backgrounds for the online
-   source), rendered robot scans of objects 10 (l_bracket, asymmetric) and 5 (hex_nut,
-   6-fold symmetric) that training never sees (``datagen scan``, split test), ``model
-   train`` with the config's model recipe (``configs/model/cpu.yaml``: crops rendered on
-   the fly), ``model calibrate`` of sigma_o on held-out path-traced scenes (the config's
-   ``calibration`` section: ``datagen render`` of split val_pbr), ``model predict`` with
+1. the demo's stages (prima6d/demo.py): path-traced training images (half of each batch,
+   and backgrounds for the online crops), rendered robot scans of objects 10 (l_bracket,
+   asymmetric) and 5 (hex_nut, 6-fold symmetric) that training never sees (``datagen
+   scan``, split test), held-out path-traced scenes for sigma_o (the config's
+   ``calibration`` section: ``datagen render`` of split val_pbr), ``model train`` with the
+   config's model recipe (``configs/model/cpu.yaml``: crops rendered on the fly mixed with
+   crops of the training images; sigma_o calibrated on val_pbr), ``model predict`` with
    GT detections (RGB, and RGB + ICP on depth) at the calibrated sigma_o stored with the
    weights, ``slam refine`` of both, ``evaluate``;
 2. full axis: the demo's every-axis stage (``model predict --sigma-o inf``), scored the same way;

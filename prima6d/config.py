@@ -38,14 +38,15 @@ class Scans(StrictConfig):
 
 
 class Calibration(TrainData):
-    """Held-out path-traced images (``datagen render``, split val_pbr) on which ``model
-    calibrate`` chooses sigma_o again after training: images that training never saw, not
-    even as background patches, and as many as the threshold needs, without retraining.
-    ``scenes`` 0: no such stage; the threshold ``model train`` calibrated stands."""
+    """Held-out path-traced images (``datagen render``, split val_pbr, before training) on
+    which ``model train`` calibrates sigma_o (``train.calibrate_on=dataset``,
+    ``train.calibrate_split=val_pbr``): images that training never saw, not even as
+    background patches, and as many as the threshold needs. ``scenes`` 0: no such stage;
+    the model config says where sigma_o is calibrated."""
 
     scenes: int = Field(0, ge=0)
     seed: int = 2000  # apart from the training scenes' and the scans' seeds
-    crops: int | None = Field(None, ge=1)  # at most; None = the run's train.calibrate
+    crops: int | None = Field(None, ge=1)  # at most (train.calibrate); None = the model config's
 
 
 class Model(StrictConfig):

@@ -7,7 +7,7 @@ and its own progress bar shows while it runs):
 2. ``datagen scan``     robot-arm scan sequences          -> ``OUT/builtin/test``
 3. ``model train``      one pose network per object       -> ``OUT/run``
    (with ``calibration.scenes`` > 0, before it ``datagen render`` of held-out images ->
-   ``OUT/builtin/val_pbr``, and after it ``model calibrate`` on them: sigma_o in ``OUT/run``)
+   ``OUT/builtin/val_pbr``, on which ``model train`` then calibrates sigma_o)
 4. ``model predict``    single view, RGB only             -> ``OUT/results/prima6drgb_builtin-test.csv``
 5. ``model predict``    single view, RGB + ICP on depth   -> ``OUT/results/prima6drgbd_builtin-test.csv``
 6. ``slam refine``      graph optimization of 4           -> ``OUT/results/slamrgb_builtin-test.csv``
@@ -112,6 +112,12 @@ def plan(cfg: DemoConfig, out: Path) -> list[Stage]:
                 "--split", split, "--scenes", str(tr.scenes), *ipc, "--config", str(tr.datagen), *size,
                 "--seed", str(tr.seed), "--resume")
 
+    cal = cfg.calibration
+    # the held-out images replace whatever the model config calibrates sigma_o on
+    calibrate = ([] if not cal.scenes else
+                 ["train.calibrate_on=dataset", f"train.calibrate_split={CALIBRATION_SPLIT}",
+                  *([f"train.calibrate={cal.crops}"] if cal.crops else [])])
+
     stages = [
         Stage("render", "training images (datagen render)", render("train_pbr", cfg.train), (data / "train_pbr",)),
         Stage("scan", "robot scan sequences (datagen scan)",
@@ -123,19 +129,13 @@ def plan(cfg: DemoConfig, out: Path) -> list[Stage]:
               (console_script("model"), "train", "--dataset", str(data), "--split", "train_pbr", "--run", str(run),
                "--obj-ids", ",".join(map(str, cfg.objects)), "--config", str(m.config),
                *(["--epochs", str(m.epochs)] if m.epochs else []),
-               *(a for kv in m.set for a in ("--set", kv)),
+               *(a for kv in [*m.set, *calibrate] for a in ("--set", kv)),
                "--segnet" if m.detections == "segnet" else "--no-segnet", "--resume"),
               (run / "run.json",)),
     ]
-    cal = cfg.calibration
     if cal.scenes:
         stages.insert(2, Stage("render-calibration", "held-out images for sigma_o (datagen render)",
                                render(CALIBRATION_SPLIT, cal), (data / CALIBRATION_SPLIT,)))
-        stages.append(Stage(
-            "calibrate", "sigma_o on the held-out images (model calibrate)",
-            (console_script("model"), "calibrate", "--dataset", str(data), "--run", str(run), "--split",
-             CALIBRATION_SPLIT, *(["--crops", str(cal.crops)] if cal.crops else [])),
-            tuple(run / f"obj_{o:06d}" / "calibration.json" for o in cfg.objects)))
     stages += [predict_stage(cfg, out, single, m.sigma_o, icp) for single, _, icp, _ in CHAINS]
     if full_axis_run(cfg):
         stages.append(predict_stage(cfg, out, FULL, math.inf))

@@ -94,17 +94,19 @@ def test_the_table_reports_the_scores_of_each_result_file(demo_run):
     assert "AR RGB every axis" in md and "rho(sigma, kp error)" in md
 
 
-def test_held_out_images_choose_sigma_o_again_after_training(demo_run):
-    """quick.yaml's calibration section: one scene of 2 images in val_pbr, apart from the
-    training split, and ``model calibrate`` on at most 8 of its instances after training:
-    the threshold in each model.pt is the one chosen there."""
+def test_held_out_images_choose_sigma_o_at_training(demo_run):
+    """quick.yaml's calibration section: one scene of 2 images in val_pbr, rendered before
+    training and apart from the training split, on at most 8 of whose instances ``model
+    train`` calibrates sigma_o: the threshold in each model.pt is the one chosen there."""
     import torch
 
     out, _ = demo_run
     cfg = load_config(QUICK)
-    names = [s.name for s in plan(cfg, out)]
-    assert names.index("render-calibration") < names.index("train") < names.index("calibrate")
-    assert names.index("calibrate") < names.index("predict-prima6drgb")
+    stages = plan(cfg, out)
+    names = [s.name for s in stages]
+    assert names.index("render") < names.index("render-calibration") < names.index("train")
+    train = stages[names.index("train")].argv
+    assert "train.calibrate_split=val_pbr" in train and "train.calibrate=8" in train
     val = out / "builtin" / CALIBRATION_SPLIT
     assert sorted(p.name for p in val.iterdir()) == ["000000"]
     assert len(list((val / "000000" / "rgb").iterdir())) == 2
@@ -114,9 +116,10 @@ def test_held_out_images_choose_sigma_o_again_after_training(demo_run):
         assert cal["split"] == CALIBRATION_SPLIT and cal["source"] == "dataset" and 1 <= cal["n"] <= 8
         stored = torch.load(odir / "model.pt", map_location="cpu", weights_only=False)["sigma_o"]
         assert stored == cal["sigma_o"] or (cal["sigma_o"] is None and math.isinf(stored))
-    # without the section (default.yaml) there is neither stage
-    default = [s.name for s in plan(load_config(REPO / "configs" / "demo" / "default.yaml"), out)]
-    assert "render-calibration" not in default and "calibrate" not in default
+    # without the section the model config says where sigma_o is calibrated: no val_pbr render
+    bare = plan(load_config(QUICK, **{"calibration.scenes": 0}), out)
+    assert "render-calibration" not in [s.name for s in bare]
+    assert not any("train.calibrate_split" in a for s in bare for a in s.argv)
 
 
 def test_a_second_run_reuses_every_stage(demo_run):
@@ -192,7 +195,9 @@ def test_model_overrides_reach_training_and_the_pose_fit_reaches_every_predictio
     st = {s.name: s for s in plan(cfg, tmp_path)}
     argv = list(st["train"].argv)
     sets = [argv[i + 1] for i, a in enumerate(argv) if a == "--set"]
-    assert sets == ["train.sigma_fit.crops=64", "train.lr=0.01"]
+    # model.set in its order, then the calibration section's held-out split (quick.yaml has one)
+    assert sets == ["train.sigma_fit.crops=64", "train.lr=0.01", "train.calibrate_on=dataset",
+                    "train.calibrate_split=val_pbr", "train.calibrate=8"]
     predicts = [s for name, s in st.items() if name.startswith("predict-")]
     assert predicts and all(s.argv[s.argv.index("--fit") + 1] == "pnp" for s in predicts)
 
