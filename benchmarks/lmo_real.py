@@ -1,15 +1,17 @@
 """Sim-to-real check: train on synthetic renders of the real LM-O models, test on real LM-O.
 
     python benchmarks/lmo_real.py [--lmo ../shared/datasets/lmo-dev] [--obj-ids 1,8,10]
-                                  [--scenes 8] [--config configs/model/cpu.yaml] [--epochs 10]
+                                  [--scenes 80] [--config configs/model/cpu.yaml] [--minutes 14]
                                   [--out out/lmo-real]
 
 1. ``datagen render --objects LMO`` with LM-O's models (vertex colours) and field of view
    (configs/datagen/lmo-train.yaml) -> OUT/synth/train_pbr;
-2. ``model train`` (the CPU recipe by default) on those renders; with crops rendered on the
-   fly (``data.source: online | mix``) the online camera, distances and elevations are
-   those of configs/datagen/lmo-train.yaml's camera (``--set data.online.*``), and the
-   renders of step 1 are their backgrounds;
+2. ``model train`` (the CPU recipe by default) on those renders, ``--minutes`` per object
+   (``train.max_minutes``: the cosine schedule runs over it) with one start and no sigma_o
+   calibration (step 4 keeps every axis); with crops rendered on the fly (``data.source:
+   online | mix``) the online camera, distances and elevations are those of
+   configs/datagen/lmo-train.yaml's camera (``--set data.online.*``), and the renders of
+   step 1 are their backgrounds (and, with mix, half of each batch);
 3. a copy of the real test images with ``datagen gtinfo`` (visible masks and
    scene_gt_info from the GT poses and the real depth, as bop_toolkit's calc_gt_info),
    since the sample ships without them and GT detections need the visible boxes;
@@ -76,9 +78,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--lmo", type=Path, default=REPO.parent / "shared" / "datasets" / "lmo-dev")
     ap.add_argument("--obj-ids", default="1,8,10", help="LM-O object ids (1 ape, 8 driller, 10 eggbox, ...)")
-    ap.add_argument("--scenes", type=int, default=8, help="synthetic training scenes (5 images each)")
+    ap.add_argument("--scenes", type=int, default=80, help="synthetic training scenes (5 images each)")
     ap.add_argument("--config", type=Path, default=REPO / "configs" / "model" / "cpu.yaml")
-    ap.add_argument("--epochs", type=int, default=10, help="pose network epochs (the demo's 10)")
+    ap.add_argument("--minutes", type=float, default=14, help="training minutes per object (train.max_minutes)")
     ap.add_argument("--out", type=Path, default=REPO / "out" / "lmo-real")
     args = ap.parse_args()
     out: Path = args.out
@@ -95,7 +97,9 @@ def main() -> None:
                                      str(REPO / "configs" / "datagen" / "lmo-train.yaml"), "--resume"), ()),
         Stage("model train", "", (console_script("model"), "train", "--dataset", str(synth), "--split", "train_pbr", "--run",
                                   str(run), "--obj-ids", args.obj_ids, "--config", str(args.config), "--no-segnet",
-                                  "--resume", "--epochs", str(args.epochs), "--set", "train.starts=1",  # too short to part
+                                  "--resume", "--epochs", "1000", "--set", f"train.max_minutes={args.minutes:g}",
+                                  "--set", "train.starts=1",  # 3 starts would add 30 % to the time
+                                  "--set", "train.calibrate=0",  # predict keeps every axis: no held-out split
                                   *online), ()),
         Stage("datagen gtinfo", "", (console_script("datagen"), "gtinfo", "--dataset", str(real), "--split", "test"), ()),
         Stage("model predict", "", (console_script("model"), "predict", "--dataset", str(real), "--split", "test", "--run",
@@ -113,8 +117,8 @@ def main() -> None:
         times[st.name] = execute(st)
     s = json.loads((ev / "scores.json").read_text())
     n_train = sum(1 for _ in (synth / "train_pbr").glob("*/rgb/*"))
-    epochs = json.loads((run / "run.json").read_text())["config"]["train"]["epochs"]
-    print(f"\nscale: {n_train} synthetic training images (objects {args.obj_ids}), {epochs} epochs "
+    minutes = json.loads((run / "run.json").read_text())["config"]["train"]["max_minutes"]
+    print(f"\nscale: {n_train} synthetic training images (objects {args.obj_ids}), {minutes:g} min per object "
           f"({args.config.name}); test: {len(list((real / 'test').glob('*/rgb/*')))} real LM-O images, "
           "GT detections, full axis (sigma_o inf), no ICP")
     print(f"{'obj':>5} {'AR_mssd':>8} {'AR_mspd':>8}")
@@ -125,7 +129,7 @@ def main() -> None:
               f"{p.get('bop19_average_recall_mspd', float('nan')):>8.3f}")
     print(f"{'all':>5} {s['bop19_average_recall_mssd']:>8.3f} {s['bop19_average_recall_mspd']:>8.3f}")
     print("wall time (this run): " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items()))
-    rep = {"scale": {"train_images": n_train, "epochs": epochs, "objects": ids}, "scores": {
+    rep = {"scale": {"train_images": n_train, "minutes": minutes, "objects": ids}, "scores": {
         k: s[k] for k in ("bop19_average_recall_mssd", "bop19_average_recall_mspd")}, "per_object": per,
         "runs": []}
     path = out / "report.json"
