@@ -167,7 +167,10 @@ def main() -> None:
     secs = 0.0
     axes_rows = [("full (sigma_o = inf)", json.loads((out / "eval" / every / "scores.json").read_text()))]
     if D.full_axis_run(cfg):  # the demo's own valid-axis run
-        so = "calibrated on the path-traced training images" if cfg.model.sigma_o is None else f"{cfg.model.sigma_o:g}"
+        cals = [out / "run" / f"obj_{o:06d}" / "calibration.json" for o in cfg.objects]
+        splits = sorted({json.loads(p.read_text()).get("split", "?") for p in cals if p.is_file()})
+        so = (f"calibrated on {', '.join(splits) or 'nothing (0.4)'}" if cfg.model.sigma_o is None
+              else f"{cfg.model.sigma_o:g}")
         axes_rows.append((f"valid, sigma_o {so} (the demo's)",
                           json.loads((out / "eval" / "prima6drgb" / "scores.json").read_text())))
     for name, sigma_o, label in (("prima6dvalidpaper", 0.4, "valid, sigma_o 0.4 (paper)"),
