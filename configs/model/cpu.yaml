@@ -8,9 +8,9 @@
 # online renders alone left a 4x gap between the net's error on its own renders and on
 # path-traced crops), sigma_o calibrated after that on a held-out split (val_pbr: `datagen
 # render --split val_pbr`; the training split's images are training crops here), and the
-# seed chosen among 3 short starts of 15 % of the schedule by their keypoint error on fresh
-# crops (the seed moved RGB AR 0.13-0.36; the starts add 30 % to the training time).
-# ~0.35 s per step of 32 crops on 2 cores.
+# seed chosen among 3 short starts of 15 % of the schedule by the keypoint error of their last
+# epochs' batches (the seed moved RGB AR 0.13-0.36; the starts add 30 % to the training time).
+# ~0.4 s per step of 32 crops on 2 cores.
 data:
   crop_size: 64
   box_scale: 1.2
